@@ -1,0 +1,229 @@
+"""The paper's quadrotor model, eqs (2)-(7), for N vehicles at once.
+
+State rows (one per vehicle), NED world, FRD body:
+
+====  =========  =====================================================
+cols  symbol     meaning
+====  =========  =====================================================
+0:3   p_c        centre of mass position, NED, m
+3:6   v^b        body-frame velocity, m/s
+6:10  q          attitude, unit quaternion [w, x, y, z], body -> NED
+10:13 omega      body rates, rad/s
+13:17 w_rotor    rotor speeds, rad/s (follow the command, lagged or not)
+====  =========  =====================================================
+
+Pure: no I/O, no clocks. Fixed-step RK4; the quaternion is renormalised
+after each step. Ground contact holds the centre of mass at z <= 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.frames import GRAVITY, _Q_TO_G, _QQ_TO_R, _W_TO_SKEW
+from companion.model import Airframe
+
+P, V, Q, W, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+STATE_SIZE = 17
+
+
+def initial_state(positions, headings=None, airframe: Airframe | None = None) -> np.ndarray:
+    """Vehicles at rest and level at ``positions`` (N, 3), rotors stopped."""
+    positions = np.atleast_2d(np.asarray(positions, float))
+    n = positions.shape[0]
+    x = np.zeros((n, STATE_SIZE))
+    x[:, P] = positions
+    yaw = np.zeros(n) if headings is None else np.asarray(headings, float)
+    x[:, 6] = np.cos(yaw / 2)
+    x[:, 9] = np.sin(yaw / 2)
+    return x
+
+
+class QuadrotorDynamics:
+    """RK4 integrator of eqs (4)-(7) with the rotor model of eqs (2)-(3).
+
+    ``step(x, rotor_cmd, force_n=None)`` advances every row by ``dt``;
+    ``rotor_cmd`` (N, 4) is clipped to 0..w_max. With ``motor_lag`` the rotor
+    speeds follow it as a first-order lag with the airframe's time constant,
+    otherwise they equal it. ``force_n`` is an optional external force in NED
+    (wind, gusts) held over the step.
+    """
+
+    def __init__(self, airframe: Airframe, dt: float, motor_lag: bool = False,
+                 ground: bool = True, gravity: float = GRAVITY):
+        if not dt > 0:
+            raise ValueError("dt must be positive")
+        self.airframe = airframe
+        self.dt = float(dt)
+        self.motor_lag = bool(motor_lag)
+        self.ground = bool(ground)
+        self.gravity = float(gravity)
+        self._alloc_t = airframe.allocation.T.copy()  # w^2 @ A.T = [T, tau]
+        self._inv_mass = 1.0 / airframe.mass
+        self._inertia = airframe.inertia
+        self._inv_inertia = 1.0 / airframe.inertia
+        self._damping = airframe.damping
+        self._inv_tau_m = 1.0 / airframe.motor_time_constant
+        self._field = _PolynomialField(airframe, self.gravity)
+
+    # -- the model -------------------------------------------------------
+    def wrench(self, rotor_speeds: np.ndarray) -> np.ndarray:
+        """[T, tau_x, tau_y, tau_z] (N, 4) from rotor speeds, eqs (2)-(3)."""
+        return (rotor_speeds * rotor_speeds) @ self._alloc_t
+
+    def derivative(self, x: np.ndarray, wrench: np.ndarray, force_b_acc=None) -> np.ndarray:
+        """x_dot for a wrench (N, 4) [T, tau]; force_b_acc is an extra body acceleration.
+
+        The readable form of the model; the rotor columns of x_dot are zero.
+        """
+        n = x.shape[0]
+        v, q, w = x[:, V], x[:, Q], x[:, W]
+        qq = (q[:, :, None] * q[:, None, :]).reshape(n, 16)
+        R = (qq @ _QQ_TO_R).reshape(n, 3, 3)
+        Sw = (w @ _W_TO_SKEW).reshape(n, 3, 3)
+        cross = Sw @ np.stack([v, self._inertia * w], axis=2)  # [w x v, w x Jw]
+        dx = np.empty_like(x)
+        dx[:, P] = (R @ v[:, :, None])[:, :, 0]  # eq (4)
+        acc = self.gravity * R[:, 2, :] - cross[:, :, 0] - self._damping * v  # eq (5)
+        acc[:, 2] -= wrench[:, 0] * self._inv_mass
+        if force_b_acc is not None:
+            acc += force_b_acc
+        dx[:, V] = acc
+        dx[:, Q] = ((q @ _Q_TO_G).reshape(n, 4, 3) @ w[:, :, None])[:, :, 0]  # eq (7)
+        dx[:, W] = self._inv_inertia * (wrench[:, 1:] - cross[:, :, 1])  # eq (6)
+        dx[:, ROTOR] = 0.0
+        return dx
+
+    def step(self, x: np.ndarray, rotor_cmd: np.ndarray, force_n=None) -> np.ndarray:
+        """One RK4 step of dt."""
+        return self.advance(x, rotor_cmd, 1, force_n)
+
+    def advance(self, x: np.ndarray, rotor_cmd: np.ndarray, steps: int, force_n=None) -> np.ndarray:
+        """``steps`` RK4 steps of dt with the command (and force) held."""
+        dt = self.dt
+        cmd = np.minimum(np.maximum(rotor_cmd, 0.0), self.airframe.rotor_speed_max)
+        body_acc = None
+        for _ in range(steps):
+            if force_n is not None:
+                # Held in NED; rotated into the body with the attitude at the step start.
+                body_acc = np.einsum("nji,nj->ni", rotation_matrices(x),
+                                     np.asarray(force_n, float)) * self._inv_mass
+            f = self._vector_field(x, cmd, body_acc)
+            if not self.motor_lag:
+                x = x.copy()
+                x[:, ROTOR] = cmd
+            k1 = f(x)
+            k2 = f(x + (0.5 * dt) * k1)
+            k3 = f(x + (0.5 * dt) * k2)
+            k4 = f(x + dt * k3)
+            x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            q = x[:, Q]
+            q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
+            if self.ground:
+                self._ground_contact(x)
+        return x
+
+    def _vector_field(self, x, cmd, body_acc):
+        """x -> x_dot for the held command; the polynomial form while numpy's
+        per-call cost dominates (small batches), the readable one otherwise."""
+        poly = x.shape[0] < 64
+        field = self._field
+        if self.motor_lag:
+            def f(s):
+                wrench = self.wrench(s[:, ROTOR])
+                dx = (field(s, self._wrench_rates(wrench, body_acc)) if poly
+                      else self.derivative(s, wrench, body_acc))
+                dx[:, ROTOR] = (cmd - s[:, ROTOR]) * self._inv_tau_m
+                return dx
+            return f
+        wrench = self.wrench(cmd)
+        if not poly:
+            return lambda s: self.derivative(s, wrench, body_acc)
+        const = self._wrench_rates(wrench, body_acc)
+        return lambda s: field(s, const)
+
+    def _wrench_rates(self, wrench: np.ndarray, body_acc) -> np.ndarray:
+        """The part of x_dot that the inputs give: -T/m on v_z, J^-1 tau on omega."""
+        c = np.zeros((wrench.shape[0], STATE_SIZE))
+        c[:, 5] = -wrench[:, 0] * self._inv_mass
+        c[:, W] = wrench[:, 1:] * self._inv_inertia
+        if body_acc is not None:
+            c[:, V] += body_acc
+        return c
+
+    @staticmethod
+    def _ground_contact(x: np.ndarray) -> None:
+        """A vehicle that reaches z = 0 stops there, level, at its heading."""
+        below = x[:, 2] > 0.0
+        if not below.any():
+            return
+        rows = np.flatnonzero(below)
+        x[rows, 2] = 0.0
+        x[rows, 3:6] = 0.0
+        x[rows, 10:13] = 0.0
+        qw, qz = x[rows, 6], x[rows, 9]
+        qx, qy = x[rows, 7], x[rows, 8]
+        yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        x[rows, 6:10] = 0.0
+        x[rows, 6] = np.cos(yaw / 2)
+        x[rows, 9] = np.sin(yaw / 2)
+
+
+def rotation_matrices(x: np.ndarray) -> np.ndarray:
+    """R_b^n (N, 3, 3) of the state rows."""
+    q = x[:, Q]
+    return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _QQ_TO_R).reshape(-1, 3, 3)
+
+
+class _PolynomialField:
+    """The same vector field as :meth:`QuadrotorDynamics.derivative`, evaluated fast.
+
+    Every term of eqs (4)-(7) is a polynomial in s = [v, q, omega, 1]:
+    R(q) v is cubic (q q v), gravity, S(omega) v, S(omega) J omega and
+    G(q) omega are quadratic, D v is linear. The coefficients are built from
+    the same tables as the readable form, so x_dot is two matmuls; a unit
+    test holds the two forms equal.
+    """
+
+    def __init__(self, airframe: Airframe, gravity: float):
+        ns = 11  # v(3), q(4), omega(3), 1
+        iv, iq, iw, one = 0, 3, 7, 10
+        c2 = np.zeros((ns, ns, STATE_SIZE))
+        c3 = np.zeros((4, 4, 3, STATE_SIZE))
+        J, Jinv, D = airframe.inertia, 1.0 / airframe.inertia, airframe.damping
+        for a in range(4):
+            for b in range(4):
+                for i in range(3):
+                    for j in range(3):  # p_dot = R v, eq (4)
+                        c3[a, b, j, i] += _QQ_TO_R[4 * a + b, 3 * i + j]
+                    # gravity in body axes, R^T e3 g = g * (row 3 of R)
+                    c2[iq + a, iq + b, 3 + i] += gravity * _QQ_TO_R[4 * a + b, 6 + i]
+        for k in range(3):
+            for i in range(3):
+                for j in range(3):
+                    s = _W_TO_SKEW[k, 3 * i + j]
+                    c2[iw + k, iv + j, 3 + i] -= s  # - omega x v, eq (5)
+                    c2[iw + k, iw + j, 10 + i] -= Jinv[i] * s * J[j]  # - J^-1 omega x J omega
+        for i in range(3):
+            c2[iv + i, one, 3 + i] -= D[i]  # - D v
+        for a in range(4):
+            for r in range(4):
+                for c in range(3):
+                    c2[iq + a, iw + c, 6 + r] += _Q_TO_G[a, 3 * r + c]  # q_dot = G(q) omega
+        self._c2 = c2.reshape(ns * ns, STATE_SIZE)
+        self._c3 = c3.reshape(48, STATE_SIZE)
+        self._buffers: dict[int, np.ndarray] = {}
+
+    def __call__(self, x: np.ndarray, const: np.ndarray) -> np.ndarray:
+        n = x.shape[0]
+        s = self._buffer(n)
+        s[:, :10] = x[:, 3:13]
+        s2 = s[:, :, None] * s[:, None, :]
+        qqv = s2[:, 3:7, 3:7, None] * s[:, None, None, 0:3]
+        return s2.reshape(n, 121) @ self._c2 + qqv.reshape(n, 48) @ self._c3 + const
+
+    def _buffer(self, n: int) -> np.ndarray:
+        buf = self._buffers.get(n)
+        if buf is None:
+            buf = self._buffers[n] = np.ones((n, 11))
+        return buf

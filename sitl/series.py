@@ -1,0 +1,100 @@
+"""Per-vehicle time series: the field table, and a CSV writer that never loses
+what it has been given (rows are flushed in small blocks and on close).
+
+Columns (NED world frame, FRD body frame, SI units):
+
+==================  =====  ==========================================
+column              unit   meaning
+==================  =====  ==========================================
+t_s                 s      simulation (autopilot) time
+p_c_{n,e,d}_m       m      centre of mass position
+p_o_{n,e,d}_m       m      controlled point p_o = p_c + R Delta
+v_o_{n,e,d}_m_s     m/s    velocity of p_o
+q_{w,x,y,z}                attitude quaternion, body -> NED
+roll/pitch/yaw_rad  rad    ZYX Euler angles
+omega_{x,y,z}_rad_s rad/s  body rates
+p_r_{n,e,d}_m       m      reference position (NSB/CLIK or trajectory)
+v_r_{n,e,d}_m_s     m/s    reference velocity
+p_d_{n,e,d}_m       m      goal / desired trajectory point
+thrust_cmd_n        N      total thrust the controller asked for
+torque_cmd_{x,y,z}_nm N m  body torques the controller asked for
+thrust_n            N      total thrust the rotors produce (after saturation)
+rotor{1..4}_rad_s   rad/s  rotor speeds
+active_tasks               active NSB avoidance rows
+nearest_m           m      distance from p_o to the nearest peer or obstacle
+==================  =====  ==========================================
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+_NED, _XYZ = ("n", "e", "d"), ("x", "y", "z")
+
+SERIES_FIELDS: dict[str, tuple] = {
+    "p_c": (3,), "p_o": (3,), "v_o": (3,), "q": (4,), "euler": (3,), "omega": (3,),
+    "p_r": (3,), "v_r": (3,), "p_d": (3,), "thrust_cmd": (), "torque_cmd": (3,),
+    "thrust": (), "rotor_speed": (4,), "active_tasks": (), "nearest_m": (),
+}
+
+_COLUMNS = {
+    "p_c": [f"p_c_{a}_m" for a in _NED],
+    "p_o": [f"p_o_{a}_m" for a in _NED],
+    "v_o": [f"v_o_{a}_m_s" for a in _NED],
+    "q": ["q_w", "q_x", "q_y", "q_z"],
+    "euler": ["roll_rad", "pitch_rad", "yaw_rad"],
+    "omega": [f"omega_{a}_rad_s" for a in _XYZ],
+    "p_r": [f"p_r_{a}_m" for a in _NED],
+    "v_r": [f"v_r_{a}_m_s" for a in _NED],
+    "p_d": [f"p_d_{a}_m" for a in _NED],
+    "thrust_cmd": ["thrust_cmd_n"],
+    "torque_cmd": [f"torque_cmd_{a}_nm" for a in _XYZ],
+    "thrust": ["thrust_n"],
+    "rotor_speed": [f"rotor{i}_rad_s" for i in range(1, 5)],
+    "active_tasks": ["active_tasks"],
+    "nearest_m": ["nearest_m"],
+}
+COLUMNS = ["t_s"] + [c for f in SERIES_FIELDS for c in _COLUMNS[f]]
+
+
+class SeriesRecorder:
+    """Appends rows to ``DIR/<vehicle id>.csv``, one file per vehicle."""
+
+    def __init__(self, out_dir, vehicle_ids, flush_every: int = 50):
+        self.paths = [Path(out_dir) / f"{vid}.csv" for vid in vehicle_ids]
+        self._files = [open(p, "w", encoding="utf-8", newline="") for p in self.paths]
+        for f in self._files:
+            f.write(",".join(COLUMNS) + "\n")
+            f.flush()
+        self._rows: list[list[np.ndarray]] = [[] for _ in self._files]
+        self._flush_every = flush_every
+
+    def append(self, sample: dict) -> None:
+        """One sample: ``t`` scalar and each field (vehicles, ...)."""
+        t = float(sample["t"])
+        parts = [np.asarray(sample[f], float).reshape(len(self._files), -1) for f in SERIES_FIELDS]
+        block = np.hstack(parts)
+        for i, rows in enumerate(self._rows):
+            rows.append(np.concatenate([[t], block[i]]))
+        if len(self._rows[0]) >= self._flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        for f, rows in zip(self._files, self._rows):
+            if rows and not f.closed:
+                np.savetxt(f, np.array(rows), delimiter=",", fmt="%.9g")
+                f.flush()
+            rows.clear()
+
+    def close(self) -> None:
+        self.flush()
+        for f in self._files:
+            f.close()
+
+
+def read_series(path) -> dict[str, np.ndarray]:
+    """A vehicle CSV back as column name -> array."""
+    data = np.genfromtxt(path, delimiter=",", names=True)
+    return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
