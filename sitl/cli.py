@@ -7,9 +7,11 @@ run was interrupted), 2 bad input (a one-line message, never a traceback).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime as _dt
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -31,9 +33,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="quadswarm", description=__doc__.splitlines()[0] if False else
+    p = _Parser(prog="quadswarm", description=(
                 "Fly quadrotor swarms with the saturated displaced-point controller "
-                "and NSB collision avoidance, in a bundled SITL or on a real autopilot.",
+                "and NSB collision avoidance, in a bundled SITL or on a real autopilot."),
                 epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
 
@@ -133,12 +135,13 @@ def _run(args) -> int:
     from sitl.series import SeriesRecorder
     from sitl.summary import summarize
 
-    recorder = SeriesRecorder(out, mission.vehicle_ids)
+    recorder = SeriesRecorder(out, mission.vehicle_ids, mission.obstacles)
     if not (args.quiet or args.json):
         print(f"running {mission.spec.name} ({len(mission.vehicles)} vehicle(s), "
               f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
               file=sys.stderr)
-    result = run_inproc(mission, recorder)
+    with _sigterm_as_interrupt():
+        result = run_inproc(mission, recorder)
     summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted)
     write_json_atomic(out / "summary.json", summary)
     if args.json:
@@ -146,6 +149,18 @@ def _run(args) -> int:
     elif not args.quiet:
         _print_summary(summary, out)
     return EXIT_PASSED if summary["passed"] else EXIT_FAILED
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM stops a run like Ctrl-C does: logs flushed, partial summary written."""
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _print_summary(s: dict, out: Path) -> None:
@@ -157,8 +172,11 @@ def _print_summary(s: dict, out: Path) -> None:
         print(f"  {vid}: final error {v['final_error_m']:.3f} m, goal at {ttg}, max tilt "
               f"{v['max_tilt_deg']:.1f} deg, thrust {v['min_thrust_n']:.2f}..{v['max_thrust_n']:.2f} N", file=w)
     if s["pairs"]:
-        name, p = min(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"])
-        print(f"  closest pair {name}: {p['min_distance_m']:.2f} m (started {p['initial_distance_m']:.2f} m)", file=w)
+        name, p = min(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"] - kv[1]["initial_distance_m"] * 1e-9)
+        ranked = sorted(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"])
+        for name, p in ranked[:2]:
+            print(f"  pair {name}: min distance {p['min_distance_m']:.2f} m "
+                  f"(started {p['initial_distance_m']:.2f} m)", file=w)
     for oid, o in s["obstacles"].items():
         print(f"  obstacle {oid}: min distance {o['min_distance_m']:.2f} m", file=w)
     for f in s["failures"]:

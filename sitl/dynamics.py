@@ -103,15 +103,16 @@ class QuadrotorDynamics:
         dt = self.dt
         cmd = np.minimum(np.maximum(rotor_cmd, 0.0), self.airframe.rotor_speed_max)
         body_acc = None
+        if not self.motor_lag:
+            x = x.copy()
+            x[:, ROTOR] = cmd
+        f = self._vector_field(x, cmd, None)
         for _ in range(steps):
             if force_n is not None:
                 # Held in NED; rotated into the body with the attitude at the step start.
                 body_acc = np.einsum("nji,nj->ni", rotation_matrices(x),
                                      np.asarray(force_n, float)) * self._inv_mass
-            f = self._vector_field(x, cmd, body_acc)
-            if not self.motor_lag:
-                x = x.copy()
-                x[:, ROTOR] = cmd
+                f = self._vector_field(x, cmd, body_acc)
             k1 = f(x)
             k2 = f(x + (0.5 * dt) * k1)
             k3 = f(x + (0.5 * dt) * k2)
@@ -119,7 +120,7 @@ class QuadrotorDynamics:
             x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
             q = x[:, Q]
             q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
-            if self.ground:
+            if self.ground and x[:, 2].max() > 0.0:
                 self._ground_contact(x)
         return x
 
@@ -154,10 +155,7 @@ class QuadrotorDynamics:
     @staticmethod
     def _ground_contact(x: np.ndarray) -> None:
         """A vehicle that reaches z = 0 stops there, level, at its heading."""
-        below = x[:, 2] > 0.0
-        if not below.any():
-            return
-        rows = np.flatnonzero(below)
+        rows = np.flatnonzero(x[:, 2] > 0.0)
         x[rows, 2] = 0.0
         x[rows, 3:6] = 0.0
         x[rows, 10:13] = 0.0
@@ -210,20 +208,21 @@ class _PolynomialField:
             for r in range(4):
                 for c in range(3):
                     c2[iq + a, iw + c, 6 + r] += _Q_TO_G[a, 3 * r + c]  # q_dot = G(q) omega
-        self._c2 = c2.reshape(ns * ns, STATE_SIZE)
-        self._c3 = c3.reshape(48, STATE_SIZE)
-        self._buffers: dict[int, np.ndarray] = {}
+        self._coeffs = np.vstack([c2.reshape(ns * ns, STATE_SIZE), c3.reshape(48, STATE_SIZE)])
+        self._cache: dict[int, tuple] = {}
 
     def __call__(self, x: np.ndarray, const: np.ndarray) -> np.ndarray:
         n = x.shape[0]
-        s = self._buffer(n)
+        s, feats = self._buffers(n)
         s[:, :10] = x[:, 3:13]
-        s2 = s[:, :, None] * s[:, None, :]
-        qqv = s2[:, 3:7, 3:7, None] * s[:, None, None, 0:3]
-        return s2.reshape(n, 121) @ self._c2 + qqv.reshape(n, 48) @ self._c3 + const
+        s2 = feats[:, :121].reshape(n, 11, 11)
+        np.multiply(s[:, :, None], s[:, None, :], out=s2)
+        np.multiply(s2[:, 3:7, 3:7, None], s[:, None, None, 0:3],
+                    out=feats[:, 121:].reshape(n, 4, 4, 3))
+        return feats @ self._coeffs + const
 
-    def _buffer(self, n: int) -> np.ndarray:
-        buf = self._buffers.get(n)
-        if buf is None:
-            buf = self._buffers[n] = np.ones((n, 11))
-        return buf
+    def _buffers(self, n: int):
+        bufs = self._cache.get(n)
+        if bufs is None:
+            bufs = self._cache[n] = (np.ones((n, 11)), np.empty((n, 169)))
+        return bufs

@@ -16,10 +16,9 @@ from companion.control.guidance import controller_model, make_guidance, yaw_gain
 from companion.control.prediction import predict_state
 from companion.control.saturated import (control, displaced_point,
                                          displaced_point_velocity, yaw_torque)
-from companion.frames import euler_from_rotation
 from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
 from sitl.mixer import Mixer
-from sitl.series import SERIES_FIELDS, SeriesRecorder
+from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
 
 
 @dataclass
@@ -43,19 +42,22 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, on_tick=None) ->
     dyn = QuadrotorDynamics(af, 1.0 / sim.physics_rate_hz, motor_lag=sim.motor_lag)
     mixer = Mixer(af)
     model = controller_model(mission)
-    guidance = [make_guidance(mission, v) for v in mission.vehicles]
-    yaw = [yaw_gains(mission, v) for v in mission.vehicles]
+    guidance = make_guidance(mission, mission.vehicles)
+    yaw = yaw_gains(mission)
     obstacles = mission.obstacles
+    # Each vehicle avoids every other vehicle's p_o and every obstacle.
+    not_self = np.hstack([~np.eye(n, dtype=bool), np.ones((n, len(obstacles)), bool)])
 
     x = initial_state([v.start for v in mission.vehicles], [v.start_heading for v in mission.vehicles])
-    rec = {k: np.full((ticks + 1, n) + shape, np.nan) for k, shape in SERIES_FIELDS.items()}
+    rec = {k: np.full((ticks + 1, n) + shape, np.nan) for k, shape in SERIES_FIELDS.items()
+           if k not in DERIVED_FIELDS}
     rec["t"] = np.arange(ticks + 1) * dt_c
 
     horizon = 0.5 * dt_c + mission.spec.controller.latency_s
     wrench = np.zeros((n, 4))
     wall0 = time.perf_counter()
     interrupted = False
-    k = 0
+    recorded = -1
     try:
         for k in range(ticks + 1):
             t = k * dt_c
@@ -63,63 +65,51 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, on_tick=None) ->
             v_b, w = x[:, 3:6], x[:, 10:13]
             p_o = displaced_point(model, x[:, 0:3], R)
             v_o = displaced_point_velocity(model, R, v_b, w)
-            refs = []
-            for i, g in enumerate(guidance):
-                others = np.vstack([np.delete(p_o, i, axis=0), obstacles])
-                refs.append(g.reference(t, p_o[i], others, dt_c))
-            p_r = np.array([r.position for r in refs])
-            v_r = np.array([r.velocity for r in refs])
-            a_r = np.array([r.acceleration for r in refs])
+            others = np.broadcast_to(np.vstack([p_o, obstacles]), (n, n + len(obstacles), 3))
+            ref = guidance.reference(t, p_o, others, dt_c, not_self)
+            p_r, v_r, a_r = ref.position, ref.velocity, ref.acceleration
             # The control law acts on the state and reference when the command takes effect.
             pc_h, R_h, vb_h, w_h = predict_state(model, x[:, 0:3], R, v_b, w, wrench, horizon)
             e1 = displaced_point(model, pc_h, R_h) - (p_r + horizon * v_r + 0.5 * horizon ** 2 * a_r)
             e2 = displaced_point_velocity(model, R_h, vb_h, w_h) - (v_r + horizon * a_r)
             u = control(model, R_h, vb_h, w_h, e1, e2, a_r)
-            tau_z = np.array([yaw_torque(model, yaw[i], R_h[i], w_h[i]) for i in range(n)])
+            tau_z = yaw_torque(model, yaw, R_h, w_h)
             wrench = np.column_stack([u[:, 2], u[:, 0], u[:, 1], tau_z])
             rotors = mixer.rotor_speeds(wrench)
 
-            _record(rec, k, x, R, p_o, v_o, p_r, v_r, wrench, mixer.wrench(rotors),
-                    [r.active_tasks for r in refs], p_o, obstacles, mission)
+            _record(rec, k, x, p_o, v_o, p_r, v_r, wrench, mixer.wrench(rotors),
+                    ref.active_tasks, guidance.desired(t)[0])
+            recorded = k
             if recorder is not None and k % log_every == 0:
-                recorder.append({f: rec[f][k] for f in rec})
+                recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS})
             if on_tick is not None:
                 on_tick(t)
             if k == ticks:
                 break
             x = dyn.advance(x, rotors, substeps)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM (the CLI maps it): keep what was run
         interrupted = True
+    finally:
+        if recorder is not None:
+            recorder.close()
     wall = time.perf_counter() - wall0
-    last = k if interrupted else ticks
-    series = {f: v[: last + 1] for f, v in rec.items()}
-    if recorder is not None:
-        recorder.close()
-    return RunResult(series, float(series["t"][-1]), wall, interrupted)
+    series = {f: v[: recorded + 1] for f, v in rec.items() if f not in DERIVED_FIELDS}
+    fill_derived(series, obstacles)
+    sim_time = float(series["t"][-1]) if recorded >= 0 else 0.0
+    return RunResult(series, sim_time, wall, interrupted)
 
 
-def _record(rec, k, x, R, p_o, v_o, p_r, v_r, wrench_cmd, wrench_real, active, positions,
-            obstacles, mission):
+def _record(rec, k, x, p_o, v_o, p_r, v_r, wrench_cmd, wrench_real, active, p_d):
     rec["p_c"][k] = x[:, 0:3]
     rec["p_o"][k] = p_o
     rec["v_o"][k] = v_o
     rec["q"][k] = x[:, 6:10]
-    rec["euler"][k] = euler_from_rotation(R)
     rec["omega"][k] = x[:, 10:13]
     rec["p_r"][k] = p_r
     rec["v_r"][k] = v_r
-    rec["p_d"][k] = np.array([v.reference(k / mission.spec.simulation.control_rate_hz)[0]
-                              for v in mission.vehicles])
+    rec["p_d"][k] = p_d
     rec["thrust_cmd"][k] = wrench_cmd[:, 0]
     rec["torque_cmd"][k] = wrench_cmd[:, 1:]
     rec["thrust"][k] = wrench_real[:, 0]
     rec["rotor_speed"][k] = x[:, 13:17]
     rec["active_tasks"][k] = active
-    diff = positions[:, None, :] - positions[None, :, :]
-    dist = np.sqrt((diff ** 2).sum(-1))
-    np.fill_diagonal(dist, np.inf)
-    near = dist.min(axis=1) if len(positions) > 1 else np.full(len(positions), np.inf)
-    if len(obstacles):
-        od = np.sqrt(((positions[:, None, :] - obstacles[None, :, :]) ** 2).sum(-1))
-        near = np.minimum(near, od.min(axis=1))
-    rec["nearest_m"][k] = near

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.frames import euler_from_rotation, quat_to_rotation
+
 _NED, _XYZ = ("n", "e", "d"), ("x", "y", "z")
 
 SERIES_FIELDS: dict[str, tuple] = {
@@ -59,10 +61,31 @@ _COLUMNS = {
 COLUMNS = ["t_s"] + [c for f in SERIES_FIELDS for c in _COLUMNS[f]]
 
 
+DERIVED_FIELDS = ("euler", "nearest_m")
+
+
+def fill_derived(series: dict, obstacles) -> None:
+    """Compute the derived fields (Euler angles, nearest distance) in place
+    from q and p_o; works on one sample (vehicles, ...) or a whole run."""
+    series["euler"] = euler_from_rotation(quat_to_rotation(series["q"]))
+    p_o = np.asarray(series["p_o"])
+    diff = p_o[..., :, None, :] - p_o[..., None, :, :]
+    dist = np.sqrt((diff ** 2).sum(-1))
+    n = p_o.shape[-2]
+    dist[..., np.arange(n), np.arange(n)] = np.inf
+    near = dist.min(axis=-1)
+    obstacles = np.asarray(obstacles, float).reshape(-1, 3)
+    if len(obstacles):
+        od = np.sqrt(((p_o[..., :, None, :] - obstacles) ** 2).sum(-1))
+        near = np.minimum(near, od.min(axis=-1))
+    series["nearest_m"] = near
+
+
 class SeriesRecorder:
     """Appends rows to ``DIR/<vehicle id>.csv``, one file per vehicle."""
 
-    def __init__(self, out_dir, vehicle_ids, flush_every: int = 50):
+    def __init__(self, out_dir, vehicle_ids, obstacles=(), flush_every: int = 50):
+        self._obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         self.paths = [Path(out_dir) / f"{vid}.csv" for vid in vehicle_ids]
         self._files = [open(p, "w", encoding="utf-8", newline="") for p in self.paths]
         for f in self._files:
@@ -74,6 +97,8 @@ class SeriesRecorder:
     def append(self, sample: dict) -> None:
         """One sample: ``t`` scalar and each field (vehicles, ...)."""
         t = float(sample["t"])
+        sample = dict(sample)
+        fill_derived(sample, self._obstacles)
         parts = [np.asarray(sample[f], float).reshape(len(self._files), -1) for f in SERIES_FIELDS]
         block = np.hstack(parts)
         for i, rows in enumerate(self._rows):
@@ -84,7 +109,10 @@ class SeriesRecorder:
     def flush(self) -> None:
         for f, rows in zip(self._files, self._rows):
             if rows and not f.closed:
-                np.savetxt(f, np.array(rows), delimiter=",", fmt="%.9g")
+                block = np.array(rows)
+                # one formatting call for the block: several times faster than savetxt
+                line = ",".join(["%.9g"] * block.shape[1]) + "\n"
+                f.write((line * block.shape[0]) % tuple(block.ravel().tolist()))
                 f.flush()
             rows.clear()
 

@@ -31,6 +31,12 @@ def summarize(mission, series, transport: str, wall_time_s: float,
     succ = spec.success
     af = mission.airframe
     t = series["t"]
+    if len(t) == 0:
+        return {"schema_version": SCHEMA_VERSION, "mission": spec.name, "passed": False,
+                "transport": transport, "interrupted": interrupted, "sim_time_s": 0.0,
+                "duration_s": spec.simulation.duration_s, "wall_time_s": wall_time_s,
+                "real_time_factor": None, "vehicles": {}, "pairs": {}, "obstacles": {},
+                "failures": ["stopped before the first control step"], **(extra or {})}
     p_o = series["p_o"]
     err = np.linalg.norm(p_o - series["p_d"], axis=-1)  # (K, N)
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (series["q"][..., 1] ** 2 + series["q"][..., 2] ** 2), -1, 1)))

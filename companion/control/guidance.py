@@ -1,8 +1,10 @@
-"""Per-vehicle guidance: turns the mission's goal or trajectory, and what the
-vehicle knows of its peers and obstacles, into the controller's reference.
+"""Guidance: turns the mission's goals or trajectories, and what the vehicles
+know of their peers and obstacles, into the controller's reference.
 
-Pure: time comes in as an argument (the autopilot's clock in the companion,
-simulation time in the in-process runner).
+Batched over a group of vehicles (the companion's group is its own vehicle;
+the in-process runner's is the whole swarm). Pure: time comes in as an
+argument (the autopilot's clock in the companion, simulation time in the
+in-process runner).
 """
 
 from __future__ import annotations
@@ -17,44 +19,48 @@ from companion.control.saturated import ControllerModel, YawGains
 
 @dataclass(frozen=True)
 class Reference:
-    position: np.ndarray  # p_r, NED, m
-    velocity: np.ndarray  # p_r_dot, m/s
-    acceleration: np.ndarray  # p_r_ddot, m/s^2
-    active_tasks: int  # active avoidance rows (0 when the NSB is off or idle)
-    nearest: float  # distance from p_r to the nearest peer/obstacle, m
+    position: np.ndarray  # (N, 3) p_r, NED, m
+    velocity: np.ndarray  # (N, 3) p_r_dot, m/s
+    acceleration: np.ndarray  # (N, 3) p_r_ddot, m/s^2
+    active_tasks: np.ndarray  # (N,) active avoidance rows (0 when the NSB is off or idle)
 
 
 class Guidance:
     """With NSB parameters: the supervisor of Section 5 and CLIK. Without:
     p_r is the goal or the trajectory itself, as in Section 4.1."""
 
-    def __init__(self, vehicle, nsb: NsbParams | None, filter_tau: float = 0.3,
+    def __init__(self, vehicles, nsb: NsbParams | None, filter_tau: float = 0.1,
                  accel_max: float = np.inf):
-        self.vehicle = vehicle
+        self.vehicles = list(vehicles)
         self.nsb = nsb
         self.filter_tau = filter_tau
         self.accel_max = accel_max
         self._generator: ReferenceGenerator | None = None
+        self._static = all(v.trajectory is None for v in self.vehicles)
+        self._zeros = np.zeros((len(self.vehicles), 3))
+        if self._static:
+            self._goals = np.array([v.goal for v in self.vehicles], float)
 
-    def reference(self, t: float, p_o, others, dt: float) -> Reference:
-        """The reference at time t; ``others`` (k, 3) are peer and obstacle positions."""
-        p_d, p_d_dot, p_d_ddot = self.vehicle.reference(t)
+    def desired(self, t: float):
+        """(p_d, p_d_dot, p_d_ddot), each (N, 3), at time t."""
+        if self._static:
+            return self._goals, self._zeros, self._zeros
+        refs = [v.reference(t) for v in self.vehicles]
+        return tuple(np.array([r[k] for r in refs]) for k in range(3))
+
+    def reference(self, t: float, p_o, others, dt: float, valid=None) -> Reference:
+        """The references at time t. ``others`` (N, M, 3) are the positions of
+        the peers and obstacles each vehicle avoids; ``valid`` (N, M) masks rows."""
+        p_d, p_d_dot, p_d_ddot = self.desired(t)
+        n = len(self.vehicles)
         if self.nsb is None:
-            nearest = _nearest(p_d, others)
-            return Reference(p_d, p_d_dot, p_d_ddot, 0, nearest)
-        if self._generator is None:  # CLIK starts where the vehicle is
+            return Reference(p_d, p_d_dot, p_d_ddot, np.zeros(n, int))
+        if self._generator is None:  # CLIK starts where the vehicles are
             self._generator = ReferenceGenerator(np.array(p_o, float), tau=self.filter_tau,
                                                  accel_max=self.accel_max)
-        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb)
+        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb, valid)
         p_r, v_r, a_r = self._generator.step(out.velocity, dt)
-        return Reference(p_r, v_r, a_r, out.active, out.nearest)
-
-
-def _nearest(p, others) -> float:
-    others = np.asarray(others, float).reshape(-1, 3)
-    if not others.size:
-        return float("inf")
-    return float(np.sqrt(((others - p) ** 2).sum(axis=1)).min())
+        return Reference(p_r, v_r, a_r, out.active)
 
 
 def controller_model(mission) -> ControllerModel:
@@ -65,7 +71,7 @@ def controller_model(mission) -> ControllerModel:
                            swing_damping=c.swing_damping_per_s)
 
 
-def yaw_gains(mission, vehicle) -> YawGains:
+def yaw_gains(mission) -> YawGains:
     y = mission.spec.controller.yaw
     return YawGains(heading=np.radians(y.heading_deg), kp=y.kp_per_s2, kd=y.kd_per_s)
 
@@ -78,8 +84,8 @@ def nsb_params(mission) -> NsbParams | None:
                      s_max1=n.s_max1_m_s, s_max2=n.s_max2_m_s, saturated=n.mode == "saturated")
 
 
-def make_guidance(mission, vehicle) -> Guidance:
+def make_guidance(mission, vehicles) -> Guidance:
     n = mission.spec.nsb
     if n is None:
-        return Guidance(vehicle, None)
-    return Guidance(vehicle, nsb_params(mission), n.reference_filter_tau_s, n.reference_accel_max_m_s2)
+        return Guidance(vehicles, None)
+    return Guidance(vehicles, nsb_params(mission), n.reference_filter_tau_s, n.reference_accel_max_m_s2)

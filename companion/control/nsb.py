@@ -16,7 +16,7 @@ the controller a consistent (p_r, p_r_dot, p_r_ddot). Pure code.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -33,9 +33,9 @@ class NsbParams:
 
 @dataclass(frozen=True)
 class NsbOutput:
-    velocity: np.ndarray  # p_r_dot, NED, m/s
-    active: int  # number of active avoidance rows
-    nearest: float  # distance to the nearest peer/obstacle, m (inf if none)
+    velocity: np.ndarray  # (..., 3) p_r_dot, NED, m/s
+    active: np.ndarray  # (...,) number of active avoidance rows
+    nearest: np.ndarray  # (...,) distance to the nearest peer/obstacle, m (inf if none)
 
 
 def clip_components(v, limit: float):
@@ -50,11 +50,11 @@ def avoidance_task(p, others, d: float):
     dist = np.sqrt(np.einsum("ij,ij->i", diff, diff))
     inside = np.flatnonzero((dist < d) & (dist > 1e-9))
     order = inside[np.argsort(dist[inside], kind="stable")]
-    return diff[order] / dist[order, None], dist[order], (float(dist.min()) if dist.size else np.inf)
+    return diff[order] / dist[order, None], dist[order]
 
 
 def combine(p1_dot, J1, p2_dot, params: NsbParams):
-    """Eq (35) (saturated) or eq (34) (regular)."""
+    """Eq (35) (saturated) or eq (34) (regular) for one vehicle; J1 is (k, 3)."""
     if J1.shape[0] == 0:
         return clip_components(p2_dot, params.s_max2) if params.saturated else p2_dot
     null = np.eye(3) - np.linalg.pinv(J1) @ J1
@@ -63,16 +63,49 @@ def combine(p1_dot, J1, p2_dot, params: NsbParams):
     return p1_dot + null @ p2_dot
 
 
-def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams) -> NsbOutput:
-    """The supervisor's reference velocity at the (reference) position p."""
+def avoidance_velocity(r_hat, dist, params: NsbParams):
+    """p1_dot = J1^+ lambda1 (d - dist) of eq (44), with J1 the stacked rows r_hat."""
+    if r_hat.shape[0] == 1:  # J1^+ of a unit row is its transpose
+        return r_hat[0] * (params.lambda1 * (params.d - dist[0]))
+    return np.linalg.pinv(r_hat) @ (params.lambda1 * (params.d - dist))
+
+
+def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None) -> NsbOutput:
+    """The supervisor's reference velocity at the (reference) positions p.
+
+    Batched: p, p_d, p_d_dot (N, 3); others (N, M, 3), rows that are not
+    finite or masked out by ``valid`` (N, M) are ignored. The common cases
+    (no or one active row) are vectorised; two or more rows take the general
+    pseudo-inverse per vehicle.
+    """
     p = np.asarray(p, float)
-    r_hat, dist, nearest = avoidance_task(p, others, params.d)
-    p2_dot = np.asarray(p_d_dot, float) + params.lambda2 * (np.asarray(p_d, float) - p)
-    if r_hat.shape[0]:
-        p1_dot = np.linalg.pinv(r_hat) @ (params.lambda1 * (params.d - dist))
-    else:
-        p1_dot = np.zeros(3)
-    return NsbOutput(combine(p1_dot, r_hat, p2_dot, params), int(r_hat.shape[0]), nearest)
+    others = np.asarray(others, float)
+    diff = p[:, None, :] - others
+    with np.errstate(invalid="ignore"):
+        dist = np.sqrt(np.einsum("nmi,nmi->nm", diff, diff))
+    usable = np.isfinite(dist) if valid is None else (np.asarray(valid, bool) & np.isfinite(dist))
+    dist_u = np.where(usable, dist, np.inf)
+    nearest = dist_u.min(axis=1) if dist.shape[1] else np.full(len(p), np.inf)
+    inside = (dist_u < params.d) & (dist_u > 1e-9)
+    count = inside.sum(axis=1)
+
+    p2 = np.asarray(p_d_dot, float) + params.lambda2 * (np.asarray(p_d, float) - p)
+    s2 = clip_components(p2, params.s_max2) if params.saturated else p2
+    out = s2.copy()
+    one = np.flatnonzero(count == 1)
+    if one.size:
+        j = inside[one].argmax(axis=1)
+        r = diff[one, j] / dist_u[one, j][:, None]
+        p1 = r * (params.lambda1 * (params.d - dist_u[one, j]))[:, None]
+        if params.saturated:
+            p1 = clip_components(p1, params.s_max1)
+        out[one] = p1 + s2[one] - r * np.einsum("ni,ni->n", r, s2[one])[:, None]
+    for i in np.flatnonzero(count > 1):
+        rows = np.flatnonzero(inside[i])
+        rows = rows[np.argsort(dist_u[i, rows], kind="stable")]
+        r_hat = diff[i, rows] / dist_u[i, rows][:, None]
+        out[i] = combine(avoidance_velocity(r_hat, dist_u[i, rows], params), r_hat, p2[i], params)
+    return NsbOutput(out, count, nearest)
 
 
 @dataclass
@@ -81,17 +114,24 @@ class ReferenceGenerator:
     second-order filter of time constant tau, with |p_r_ddot| <= accel_max.
 
     The acceleration is continuous (bounded jerk). That matters: the
-    displaced-point design keeps p_o on the reference exactly, so a step in
-    p_r_ddot makes the lightly damped attitude mode (the CoM swinging under
-    p_o) overshoot the tilt it needs by up to 2x. Jerk is piecewise constant,
-    so (p_r, p_r_dot, p_r_ddot) stay exactly consistent.
+    displaced-point design keeps p_o on the reference, so a step in p_r_ddot
+    sets the lightly damped attitude mode (the CoM swinging under p_o)
+    swinging. Jerk is piecewise constant, so (p_r, p_r_dot, p_r_ddot) stay
+    exactly consistent. Batched over rows (N, 3).
     """
 
     position: np.ndarray
-    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    acceleration: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    tau: float = 0.3
+    velocity: np.ndarray = None
+    acceleration: np.ndarray = None
+    tau: float = 0.1
     accel_max: float = np.inf
+
+    def __post_init__(self):
+        self.position = np.array(self.position, float)
+        if self.velocity is None:
+            self.velocity = np.zeros_like(self.position)
+        if self.acceleration is None:
+            self.acceleration = np.zeros_like(self.position)
 
     def step(self, v_cmd, dt: float):
         """(p_r, p_r_dot, p_r_ddot) for now, then advance the state by dt."""
@@ -100,10 +140,12 @@ class ReferenceGenerator:
         a = self.acceleration
         jerk = wf * wf * (np.asarray(v_cmd, float) - self.velocity) - 2.0 * wf * a
         a_next = a + jerk * dt
-        norm = float(np.sqrt(a_next @ a_next))
-        if norm > self.accel_max:
-            jerk = (a_next * (self.accel_max / norm) - a) / dt
+        norm = np.sqrt(np.sum(a_next * a_next, axis=-1, keepdims=True))
+        over = norm > self.accel_max
+        if np.any(over):
+            a_next = np.where(over, a_next * (self.accel_max / np.maximum(norm, 1e-300)), a_next)
+            jerk = (a_next - a) / dt
         self.position = self.position + dt * (self.velocity + dt * (0.5 * a + dt * jerk / 6.0))
         self.velocity = self.velocity + dt * (a + 0.5 * dt * jerk)
-        self.acceleration = a + dt * jerk
+        self.acceleration = a_next
         return now

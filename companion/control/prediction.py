@@ -22,36 +22,25 @@ from companion.frames import cross, skew
 def predict_state(model: ControllerModel, p_c, R, v_b, w, wrench, h: float):
     """(p_c, R, v_b, w) after h seconds under the held wrench [T, tau_x, tau_y, tau_z].
 
-    Two-stage (midpoint) integration: accurate to O(h^3), ample for h of a
-    few control periods.
+    One Taylor step of the model: second order in attitude and position,
+    first order in the velocities (errors ~1e-5 m/s for the few-millisecond
+    horizons used here).
     """
     if h <= 0:
         return p_c, R, v_b, w
     wrench = np.asarray(wrench, float)
     J = model.inertia
-
-    def rates(R_, v_, w_):
-        w_dot = (wrench[..., 1:] - cross(w_, J * w_)) / J
-        v_dot = (model.gravity * R_[..., 2, :] - cross(w_, v_) - model.damping * v_)
-        v_dot[..., 2] -= wrench[..., 0] / model.mass
-        p_dot = np.einsum("...ij,...j->...i", R_, v_)
-        return p_dot, v_dot, w_dot
-
-    p_dot1, v_dot1, w_dot1 = rates(R, v_b, w)
-    R_mid = R @ _exp_so3(w * (0.5 * h))
-    v_mid = v_b + 0.5 * h * v_dot1
-    w_mid = w + 0.5 * h * w_dot1
-    p_dot2, v_dot2, w_dot2 = rates(R_mid, v_mid, w_mid)
-    return (np.asarray(p_c) + h * p_dot2, R @ _exp_so3(w_mid * h), v_b + h * v_dot2, w + h * w_dot2)
+    w_dot = (wrench[..., 1:] - cross(w, J * w)) / J
+    v_dot = model.gravity * R[..., 2, :] - cross(w, v_b) - model.damping * v_b
+    v_dot[..., 2] -= wrench[..., 0] / model.mass
+    # d(R v)/dt = R (w x v + v_dot): the mean velocity over the step
+    p_dot = np.einsum("...ij,...j->...i", R, v_b + 0.5 * h * (v_dot + cross(w, v_b)))
+    R_h = R @ _exp_so3(h * w + (0.5 * h * h) * w_dot)
+    return np.asarray(p_c) + h * p_dot, R_h, v_b + h * v_dot, w + h * w_dot
 
 
 def _exp_so3(phi):
-    """Rodrigues' formula, batched."""
-    phi = np.asarray(phi, float)
-    theta = np.linalg.norm(phi, axis=-1)[..., None, None]
+    """exp(S(phi)) to second order, I + S + S^2/2: error |phi|^3/6, ~2e-5 for
+    the few-millisecond horizons used here."""
     K = skew(phi)
-    small = theta < 1e-9
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / (safe * safe))
-    return np.eye(3) + a * K + b * (K @ K)
+    return np.eye(3) + K + 0.5 * (K @ K)

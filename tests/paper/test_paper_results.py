@@ -1,0 +1,56 @@
+"""The paper's own results, reproduced in-process (the golden reference)."""
+
+import numpy as np
+import pytest
+
+from companion.mission import load_mission
+from conftest import MISSIONS
+from sitl.inproc import run_inproc
+from sitl.summary import summarize
+
+pytestmark = pytest.mark.slow
+
+
+def _run(name):
+    mission = load_mission(MISSIONS / f"{name}.yaml")
+    result = run_inproc(mission)
+    return mission, result, summarize(mission, result.series, "inproc", result.wall_time_s)
+
+
+def test_circle_section_4_1():
+    mission, result, s = _run("paper_circle")
+    q1 = s["vehicles"]["Q1"]
+    assert s["passed"], s["failures"]
+    assert q1["max_tracking_error_after_m"] < 0.05  # once converged
+    assert 0 < q1["min_thrust_n"] and q1["max_thrust_n"] < mission.airframe.max_total_thrust
+    assert q1["max_tilt_deg"] < 30
+    assert q1["final_body_rate_rad_s"] < 0.01
+    # Fig. 3: the velocity error sits in saturation, constant, while the
+    # position error is large, then both go to zero
+    t, S = result.series["t"], result.series
+    v_d = np.array([mission.vehicles[0].reference(tk)[1] for tk in t])
+    e2_north = S["v_o"][:, 0, 0] - v_d[:, 0]
+    held = (t > 3) & (t < 55)
+    assert e2_north[held].min() > 0.5 and np.ptp(e2_north[held]) < 0.02 * e2_north[held].mean()
+    assert abs(e2_north[-1]) < 1e-3
+
+
+def test_reconfiguration_section_6():
+    _, _, s = _run("paper_reconfiguration")
+    assert s["passed"], s["failures"]
+    for vid, v in s["vehicles"].items():
+        assert v["final_error_m"] < 0.2, vid
+    for name, pair in s["pairs"].items():
+        if name == "Q1-Q2":
+            assert pair["initial_distance_m"] == pytest.approx(5.0)
+            assert pair["min_distance_m"] >= 5.0 - 0.05
+        else:
+            assert pair["min_distance_m"] >= 9.0, name
+
+
+def test_static_obstacle_saturated_vs_regular_fig_7():
+    _, _, sat = _run("paper_static_obstacle")
+    _, _, reg = _run("paper_static_obstacle_regular")
+    assert sat["passed"] and reg["passed"], (sat["failures"], reg["failures"])
+    assert sat["obstacles"]["O1"]["min_distance_m"] >= 9.3
+    assert reg["obstacles"]["O1"]["min_distance_m"] <= 5.0

@@ -1,0 +1,110 @@
+"""The command line as a user runs it: real processes, files and exit codes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from conftest import MISSIONS
+from sitl.series import COLUMNS
+
+SUMMARY_KEYS = {"mission", "passed", "transport", "sim_time_s", "wall_time_s", "real_time_factor",
+                "vehicles", "pairs", "obstacles", "failures"}
+VEHICLE_KEYS = {"final_error_m", "reached", "time_to_goal_s", "max_tilt_deg", "min_thrust_n",
+                "max_thrust_n"}
+
+
+def quadswarm(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def short_mission(tmp_path, **success):
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["simulation"]["duration_s"] = 3.0
+    d["success"] = {"goal_tolerance_m": None, **success}
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+def test_validate_exit_codes():
+    ok = quadswarm("validate", MISSIONS / "paper_circle.yaml")
+    assert ok.returncode == 0 and "ok" in ok.stdout
+    bad = quadswarm("validate", MISSIONS / "paper_table1_as_printed.yaml")
+    assert bad.returncode == 2
+    assert bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
+
+
+@pytest.mark.slow
+def test_run_writes_summary_series_and_resolved_mission(tmp_path):
+    out = tmp_path / "out"
+    r = quadswarm("run", short_mission(tmp_path), "--transport", "inproc", "--out", out)
+    assert r.returncode == 0, r.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= s.keys() and s["transport"] == "inproc" and s["passed"]
+    assert set(s["vehicles"]) == {"Q1", "Q2", "Q3", "Q4"}
+    assert all(VEHICLE_KEYS <= v.keys() for v in s["vehicles"].values())
+    assert set(s["pairs"]) == {"Q1-Q2", "Q1-Q3", "Q1-Q4", "Q2-Q3", "Q2-Q4", "Q3-Q4"}
+    assert s["sim_time_s"] == pytest.approx(3.0)
+    header = (out / "Q1.csv").read_text().splitlines()
+    assert header[0].split(",") == COLUMNS
+    assert len(header) == 1 + 3 * 50 + 1  # 50 Hz log, both ends
+    resolved = yaml.safe_load((out / "mission.yaml").read_text())
+    assert resolved["nsb"]["reference_filter_tau_s"] == 0.1  # defaults filled in
+
+
+@pytest.mark.slow
+def test_failed_criteria_exit_1_and_existing_dir_is_refused(tmp_path):
+    out = tmp_path / "out"
+    r = quadswarm("run", short_mission(tmp_path, min_pair_distance_m=50.0), "--out", out, "--json")
+    assert r.returncode == 1
+    s = json.loads(r.stdout)
+    assert not s["passed"] and any("min distance" in f for f in s["failures"])
+    again = quadswarm("run", short_mission(tmp_path), "--out", out)
+    assert again.returncode == 2 and "not empty" in again.stderr
+    assert quadswarm("run", short_mission(tmp_path), "--out", out, "--overwrite").returncode == 0
+
+
+def test_bad_mission_exits_2_without_traceback(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nframe: up\n")
+    r = quadswarm("run", bad, "--out", tmp_path / "o")
+    assert r.returncode == 2 and "frame" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def _wait_for(condition, timeout_s, what):
+    import time
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
+    import signal
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "run",
+                             str(MISSIONS / "paper_reconfiguration.yaml"), "--out", str(out), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        csv = out / "Q1.csv"
+        _wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 100, 60, "logged rows")
+        proc.send_signal(getattr(signal, sig))
+        proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and not s["passed"]
+    assert 0 < s["sim_time_s"] < 150
+    rows = (out / "Q1.csv").read_text().splitlines()
+    assert len(rows) > 100 and all(len(r.split(",")) == len(COLUMNS) for r in rows)
