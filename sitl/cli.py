@@ -46,9 +46,19 @@ def build_parser() -> argparse.ArgumentParser:
                     "every default filled in).",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("mission", type=Path, help="mission YAML file (see mission_configs/)")
-    run.add_argument("--transport", choices=["inproc"], default="inproc",
-                     help="inproc: dynamics and control coupled in one process, torque level "
-                          "(the golden reference); default: %(default)s")
+    run.add_argument("--transport", choices=["mavlink", "inproc"], default="mavlink",
+                     help="mavlink: the SITL autopilots here, one companion process per vehicle over "
+                          "MAVLink/UDP on loopback; inproc: dynamics and control coupled in one "
+                          "process, torque level (the golden reference); default: %(default)s")
+    clock = run.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                       help="mavlink: physics waits for every companion's answer (default): "
+                            "as fast as the machine allows, repeatable")
+    clock.add_argument("--speed", type=float, default=None, metavar="N",
+                       help="mavlink: free-running clock at N times real time instead of lockstep")
+    run.add_argument("--port-base", type=int, default=None, metavar="PORT",
+                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+40+i "
+                          "(default: the mission's sitl section, 14540 / 14580)")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory; default: a new runs/<mission>-<UTC time>/. "
                           "An existing non-empty DIR is refused unless --overwrite")
@@ -56,6 +66,31 @@ def build_parser() -> argparse.ArgumentParser:
     out = run.add_mutually_exclusive_group()
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
     out.add_argument("--json", action="store_true", help="print only summary.json to stdout")
+
+    sitl = sub.add_parser(
+        "sitl", help="run only the SITL autopilots, for your own companion or a ground station",
+        description="Serve one PX4-like MAVLink endpoint per mission vehicle (system id i+1, "
+                    "component 1), sending from UDP local_port_base+i to offboard_port_base+i "
+                    "(default 14580+i -> 14540+i, like PX4 SITL). Connect with e.g. "
+                    "'quadswarm companion --mission M --vehicle Q1 --mavlink udpin:127.0.0.1:14540'. "
+                    "Ctrl-C stops it.")
+    sitl.add_argument("mission", type=Path)
+    sclock = sitl.add_mutually_exclusive_group()
+    sclock.add_argument("--speed", type=float, default=1.0, metavar="N",
+                        help="N times real time (default 1: real time)")
+    sclock.add_argument("--lockstep", action="store_true",
+                        help="advance only when each connected companion has answered the latest telemetry")
+    sitl.add_argument("--duration", type=float, default=None, metavar="S",
+                      help="stop after S seconds of autopilot time (default: run until Ctrl-C)")
+    sitl.add_argument("--port-base", type=int, default=None, metavar="PORT")
+
+    from companion.cli import add_arguments as companion_arguments
+    comp = sub.add_parser("companion", help="fly one vehicle of a mission through a MAVLink endpoint",
+                          description="The companion computer process: reads the autopilot over "
+                                      "MAVLink, runs NSB and the saturated controller, streams "
+                                      "SET_ATTITUDE_TARGET body rates + thrust. Works with the "
+                                      "bundled SITL, PX4 and ArduPilot.")
+    companion_arguments(comp)
 
     val = sub.add_parser("validate", help="check mission files and exit 0 if all are valid",
                          description="Validate mission files against the schema "
@@ -69,6 +104,11 @@ def main(argv=None) -> int:
     try:
         if args.command == "validate":
             return _validate(args)
+        if args.command == "companion":
+            from companion.cli import run as run_companion_cli
+            return run_companion_cli(args)
+        if args.command == "sitl":
+            return _sitl(args)
         return _run(args)
     except BrokenPipeError:
         return EXIT_FAILED
@@ -131,18 +171,35 @@ def _run(args) -> int:
         f"# {args.mission} as run, every default filled in\n"
         + yaml.safe_dump(mission.spec.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
 
-    from sitl.inproc import run_inproc
     from sitl.series import SeriesRecorder
     from sitl.summary import summarize
 
     recorder = SeriesRecorder(out, mission.vehicle_ids, mission.obstacles)
-    if not (args.quiet or args.json):
+    quiet = args.quiet or args.json
+    if not quiet:
         print(f"running {mission.spec.name} ({len(mission.vehicles)} vehicle(s), "
               f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
               file=sys.stderr)
+    extra = {}
     with _sigterm_as_interrupt():
-        result = run_inproc(mission, recorder)
-    summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted)
+        if args.transport == "inproc":
+            from sitl.inproc import run_inproc
+            result = run_inproc(mission, recorder)
+        else:
+            from sitl.mavlink_runner import RunError, run_mavlink
+            lockstep = args.speed is None
+            try:
+                result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
+                                               lockstep=lockstep, speed=args.speed or 1.0,
+                                               port_base=args.port_base)
+            except (RunError, OSError) as exc:
+                print(f"quadswarm run: {exc}", file=sys.stderr)
+                write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
+                                                         "transport": args.transport, "failures": [str(exc)]})
+                return EXIT_FAILED
+            extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters}
+    summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted,
+                        extra)
     write_json_atomic(out / "summary.json", summary)
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -161,6 +218,34 @@ def _sigterm_as_interrupt():
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _sitl(args) -> int:
+    from companion.mission import MissionError, load_mission
+    from sitl.mavlink_server import SitlServer
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        return _bad(str(exc))
+    try:
+        server = SitlServer(mission, speed=args.speed, lockstep=args.lockstep,
+                            offboard_port_base=args.port_base,
+                            local_port_base=None if args.port_base is None else args.port_base + 40)
+    except OSError as exc:
+        return _bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")
+    for ep, v in zip(server.endpoints, mission.vehicles):
+        print(f"{v.id}: system {ep.sysid}, MAVLink UDP {ep.sock.getsockname()[0]}:"
+              f"{ep.sock.getsockname()[1]} -> {ep.peer[0]}:{ep.peer[1]}", file=sys.stderr)
+    try:
+        with _sigterm_as_interrupt():
+            server.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.close()
+    print(json.dumps({"sim_time_s": server.t, "links": server.counters()}), file=sys.stderr)
+    return EXIT_PASSED
 
 
 def _print_summary(s: dict, out: Path) -> None:

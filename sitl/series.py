@@ -22,7 +22,13 @@ thrust_n            N      total thrust the rotors produce (after saturation)
 rotor{1..4}_rad_s   rad/s  rotor speeds
 active_tasks               active NSB avoidance rows
 nearest_m           m      distance from p_o to the nearest peer or obstacle
+rate_sp_{x,y,z}_rad_s rad/s body-rate setpoint received (MAVLink transport)
+thrust_sp                  normalised thrust setpoint received, 0..1
 ==================  =====  ==========================================
+
+A value that a transport does not know is empty (NaN): p_r, v_r and
+active_tasks live in the companion under the MAVLink transport; the rate
+setpoints do not exist in-process (torque level).
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ SERIES_FIELDS: dict[str, tuple] = {
     "p_c": (3,), "p_o": (3,), "v_o": (3,), "q": (4,), "euler": (3,), "omega": (3,),
     "p_r": (3,), "v_r": (3,), "p_d": (3,), "thrust_cmd": (), "torque_cmd": (3,),
     "thrust": (), "rotor_speed": (4,), "active_tasks": (), "nearest_m": (),
+    "rate_sp": (3,), "thrust_sp": (),
 }
 
 _COLUMNS = {
@@ -57,6 +64,8 @@ _COLUMNS = {
     "rotor_speed": [f"rotor{i}_rad_s" for i in range(1, 5)],
     "active_tasks": ["active_tasks"],
     "nearest_m": ["nearest_m"],
+    "rate_sp": [f"rate_sp_{a}_rad_s" for a in _XYZ],
+    "thrust_sp": ["thrust_sp"],
 }
 COLUMNS = ["t_s"] + [c for f in SERIES_FIELDS for c in _COLUMNS[f]]
 

@@ -4,6 +4,7 @@ own success criteria. Distances and errors are those of p_o, in metres."""
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -13,6 +14,16 @@ SCHEMA_VERSION = 1
 def _f(x) -> float | None:
     x = float(x)
     return x if math.isfinite(x) else None
+
+
+def _nan(fn, a):
+    """fn (nanmin/nanmax/nanmean) of a, NaN when a holds no number (no warning)."""
+    a = np.asarray(a, float)
+    if a.size == 0 or not np.isfinite(a).any():
+        return float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return float(fn(a))
 
 
 def _time_to_goal(t, err, tol) -> float | None:
@@ -54,12 +65,12 @@ def summarize(mission, series, transport: str, wall_time_s: float,
             "final_error_m": fin,
             "reached": bool(fin is not None and fin < tol),
             "time_to_goal_s": _time_to_goal(t, err[:, i], tol),
-            "max_tilt_deg": _f(np.nanmax(tilt[:, i])),
-            "min_thrust_n": _f(np.nanmin(series["thrust_cmd"][:, i])),
-            "max_thrust_n": _f(np.nanmax(series["thrust_cmd"][:, i])),
-            "max_tracking_error_after_m": _f(np.nanmax(err[after, i])) if after.any() else None,
-            "final_body_rate_rad_s": _f(np.nanmean(rate[tail, i])),
-            "max_reference_error_m": _f(np.nanmax(np.linalg.norm(p_o[:, i] - series["p_r"][:, i], axis=-1))),
+            "max_tilt_deg": _f(_nan(np.nanmax, tilt[:, i])),
+            "min_thrust_n": _f(_nan(np.nanmin, series["thrust_cmd"][:, i])),
+            "max_thrust_n": _f(_nan(np.nanmax, series["thrust_cmd"][:, i])),
+            "max_tracking_error_after_m": _f(_nan(np.nanmax, err[after, i])),
+            "final_body_rate_rad_s": _f(_nan(np.nanmean, rate[tail, i])),
+            "max_reference_error_m": _f(_nan(np.nanmax, np.linalg.norm(p_o[:, i] - series["p_r"][:, i], axis=-1))),
         }
         vehicles[v.id] = veh
         if succ.goal_tolerance_m is not None and not veh["reached"]:
@@ -67,12 +78,13 @@ def summarize(mission, series, transport: str, wall_time_s: float,
         if succ.tracking_error_max_m is not None and (veh["max_tracking_error_after_m"] or 0) > succ.tracking_error_max_m:
             failures.append(f"{v.id}: tracking error {veh['max_tracking_error_after_m']:.3f} m after "
                             f"{succ.tracking_after_s} s > {succ.tracking_error_max_m} m")
-        if succ.max_tilt_deg is not None and veh["max_tilt_deg"] > succ.max_tilt_deg:
+        if succ.max_tilt_deg is not None and (veh["max_tilt_deg"] or 0.0) > succ.max_tilt_deg:
             failures.append(f"{v.id}: tilt {veh['max_tilt_deg']:.1f} deg > {succ.max_tilt_deg} deg")
-        if succ.thrust_within_rotor_limits and not (0.0 < veh["min_thrust_n"] and veh["max_thrust_n"] <= af.max_total_thrust):
+        if succ.thrust_within_rotor_limits and veh["min_thrust_n"] is not None and not (
+                0.0 < veh["min_thrust_n"] and veh["max_thrust_n"] <= af.max_total_thrust):
             failures.append(f"{v.id}: thrust {veh['min_thrust_n']:.2f}..{veh['max_thrust_n']:.2f} N "
                             f"outside (0, {af.max_total_thrust:.2f}] N")
-        if succ.final_body_rate_max_rad_s is not None and veh["final_body_rate_rad_s"] > succ.final_body_rate_max_rad_s:
+        if succ.final_body_rate_max_rad_s is not None and (veh["final_body_rate_rad_s"] or 0.0) > succ.final_body_rate_max_rad_s:
             failures.append(f"{v.id}: final body rate {veh['final_body_rate_rad_s']:.3f} rad/s > "
                             f"{succ.final_body_rate_max_rad_s} rad/s")
 

@@ -59,13 +59,15 @@ def test_run_writes_summary_series_and_resolved_mission(tmp_path):
 @pytest.mark.slow
 def test_failed_criteria_exit_1_and_existing_dir_is_refused(tmp_path):
     out = tmp_path / "out"
-    r = quadswarm("run", short_mission(tmp_path, min_pair_distance_m=50.0), "--out", out, "--json")
+    r = quadswarm("run", short_mission(tmp_path, min_pair_distance_m=50.0), "--transport", "inproc",
+                  "--out", out, "--json")
     assert r.returncode == 1
     s = json.loads(r.stdout)
     assert not s["passed"] and any("min distance" in f for f in s["failures"])
-    again = quadswarm("run", short_mission(tmp_path), "--out", out)
+    again = quadswarm("run", short_mission(tmp_path), "--transport", "inproc", "--out", out)
     assert again.returncode == 2 and "not empty" in again.stderr
-    assert quadswarm("run", short_mission(tmp_path), "--out", out, "--overwrite").returncode == 0
+    assert quadswarm("run", short_mission(tmp_path), "--transport", "inproc", "--out", out,
+                     "--overwrite").returncode == 0
 
 
 def test_bad_mission_exits_2_without_traceback(tmp_path):
@@ -92,7 +94,8 @@ def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
     import signal
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "run",
-                             str(MISSIONS / "paper_reconfiguration.yaml"), "--out", str(out), "--quiet"],
+                             str(MISSIONS / "paper_reconfiguration.yaml"), "--transport", "inproc",
+                             "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         csv = out / "Q1.csv"

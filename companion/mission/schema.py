@@ -146,6 +146,20 @@ class SimulationSpec(_Strict):
         return self
 
 
+class SitlSpec(_Strict):
+    """The SITL autopilot endpoints, PX4-like: vehicle i sends from
+    local_port_base + i to offboard_port_base + i, where its companion listens."""
+
+    bind_address: str = "127.0.0.1"
+    offboard_port_base: Annotated[int, Field(ge=1024, le=65000)] = 14540
+    local_port_base: Annotated[int, Field(ge=1024, le=65000)] = 14580
+    home_lat_deg: Annotated[float, Field(ge=-90, le=90)] = 47.397742  # PX4 SITL's default home
+    home_lon_deg: Annotated[float, Field(ge=-180, le=180)] = 8.545594
+    home_alt_m: FiniteFloat = 488.0
+    offboard_loss_timeout_s: PositiveFloat = 0.5  # COM_OF_LOSS_T
+    lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for a companion's answer
+
+
 class SuccessSpec(_Strict):
     """The mission's own pass/fail criteria; absent ones are not checked."""
 
@@ -175,4 +189,6 @@ class MissionSpec(_Strict):
     vehicles: Annotated[list[VehicleSpec], Field(min_length=1)]
     obstacles: list[ObstacleSpec] = []
     simulation: SimulationSpec
+    sitl: SitlSpec = SitlSpec()
+    end_action: Literal["hold", "land"] = "hold"  # what the companion asks for at the end
     success: SuccessSpec = SuccessSpec()

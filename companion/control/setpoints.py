@@ -1,0 +1,43 @@
+"""Torques and thrust -> body-rate and normalised-thrust setpoints for an
+autopilot whose rate loop is (close to) ``tau = J Kp (w_sp - w) + w x J w``.
+
+To realise an angular acceleration alpha = J^-1 (tau - w x J w) over a
+command hold of T_c, send w_sp = w_mid + alpha / Kp, where w_mid is the rate
+predicted at the middle of the hold: the rate error then averages alpha/Kp
+over the hold. Thrust is normalised by the maximum total thrust. Both
+assumptions (rate-loop bandwidth Kp, maximum thrust) belong to the vehicle
+profile. Pure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from companion.frames import cross
+
+
+@dataclass(frozen=True)
+class RateLoopModel:
+    bandwidth: np.ndarray  # (3,) Kp of the autopilot's rate loop, 1/s
+    max_thrust: float  # total thrust at full throttle, N
+    inertia: np.ndarray  # (3,) diag J, kg m^2
+
+
+def rate_setpoint(model: RateLoopModel, wrench, omega_mid):
+    """(body rates rad/s (..., 3), thrust 0..1 (...)) for wrenches [T, tau_x, tau_y, tau_z]."""
+    wrench = np.asarray(wrench, float)
+    J = model.inertia
+    w = np.asarray(omega_mid, float)
+    alpha = (wrench[..., 1:] - cross(w, J * w)) / J
+    rates = w + alpha / model.bandwidth
+    thrust = np.clip(wrench[..., 0] / model.max_thrust, 0.0, 1.0)
+    return rates, thrust
+
+
+def realised_torque(model: RateLoopModel, rates, omega):
+    """The inverse, for tests and diagnostics: the torque the rate loop produces."""
+    J = model.inertia
+    w = np.asarray(omega, float)
+    return J * model.bandwidth * (np.asarray(rates) - w) + cross(w, J * w)

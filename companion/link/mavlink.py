@@ -1,0 +1,125 @@
+"""The companion's MAVLink session (pymavlink): heartbeat, streams, commands,
+parameters and the setpoint sender. A thin shell: no control logic here.
+
+Connection strings are pymavlink's: ``udpin:HOST:PORT`` (listen, the PX4
+offboard convention, e.g. ``udpin:127.0.0.1:14540``), ``udpout:HOST:PORT``,
+``tcp:HOST:PORT``, or a serial device with ``--baud``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import companion.link.mavlink_codec  # noqa: F401  (selects MAVLink 2 before mavutil loads)
+from pymavlink import mavutil
+
+from companion.link.mavlink_codec import mavlink
+
+COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+class LinkError(RuntimeError):
+    """The link cannot be opened or the autopilot does not answer."""
+
+
+@dataclass
+class LinkStats:
+    rx_messages: int = 0
+    rx_bad: int = 0
+    tx_setpoints: int = 0
+    tx_commands: int = 0
+    by_type: dict = field(default_factory=dict)
+
+
+class MavlinkLink:
+    def __init__(self, connection: str, baud: int = 57600, system_id: int = 1,
+                 component_id: int = COMPANION_COMPONENT):
+        try:
+            self.conn = mavutil.mavlink_connection(connection, baud=baud, source_system=system_id,
+                                                   source_component=component_id, autoreconnect=True,
+                                                   robust_parsing=True)
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds
+            raise LinkError(f"cannot open MAVLink connection {connection!r}: {exc}") from None
+        self.conn.mav.robust_parsing = True
+        self.stats = LinkStats()
+        self.target_system = 0
+        self.target_component = 0
+        self.last_heartbeat_wall: float | None = None
+        self.heartbeat = None
+        self._last_own_hb = 0.0
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+    # -- receive ------------------------------------------------------------
+    def recv(self, timeout: float):
+        """The next message, or None after ``timeout`` wall seconds."""
+        self.send_heartbeat_if_due()
+        try:
+            msg = self.conn.recv_match(blocking=True, timeout=timeout)
+        except Exception:  # noqa: BLE001 - malformed input must never stop the loop
+            self.stats.rx_bad += 1
+            return None
+        if msg is None:
+            return None
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.stats.rx_bad += 1
+            return None
+        self.stats.rx_messages += 1
+        self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
+        if mtype == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1 \
+                and msg.type != mavlink.MAV_TYPE_GCS:
+            if self.target_system in (0, msg.get_srcSystem()):
+                self.target_system = msg.get_srcSystem()
+                self.target_component = msg.get_srcComponent()
+                self.last_heartbeat_wall = time.monotonic()
+                self.heartbeat = msg
+        return msg
+
+    def wait_heartbeat(self, deadline_s: float):
+        end = time.monotonic() + deadline_s
+        while time.monotonic() < end:
+            msg = self.recv(min(0.2, max(0.0, end - time.monotonic())))
+            if msg is not None and msg.get_type() == "HEARTBEAT" and self.heartbeat is msg:
+                return msg
+        raise LinkError(f"no autopilot heartbeat within {deadline_s:g} s")
+
+    def autopilot_silent_for(self) -> float:
+        if self.last_heartbeat_wall is None:
+            return float("inf")
+        return time.monotonic() - self.last_heartbeat_wall
+
+    # -- send ---------------------------------------------------------------
+    def send_heartbeat_if_due(self) -> None:
+        now = time.monotonic()
+        if now - self._last_own_hb >= 1.0:
+            self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                         mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
+            self._last_own_hb = now
+
+    def command(self, command: int, *params: float) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        self.conn.mav.command_long_send(self.target_system, self.target_component, command, 0, *p)
+        self.stats.tx_commands += 1
+
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
+        self.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / rate_hz if rate_hz > 0 else -1)
+
+    def send_rates(self, time_boot_ms: int, rates, thrust: float, type_mask: int) -> None:
+        self.conn.mav.set_attitude_target_send(
+            int(time_boot_ms) & 0xFFFFFFFF, self.target_system, self.target_component, type_mask,
+            [1.0, 0.0, 0.0, 0.0], float(rates[0]), float(rates[1]), float(rates[2]), float(thrust))
+        self.stats.tx_setpoints += 1
+
+    def request_param(self, name: str) -> None:
+        self.conn.mav.param_request_read_send(self.target_system, self.target_component,
+                                              name.encode(), -1)
+
+    def set_param(self, name: str, value: float, param_type: int = mavlink.MAV_PARAM_TYPE_REAL32) -> None:
+        self.conn.mav.param_set_send(self.target_system, self.target_component, name.encode(),
+                                     float(value), param_type)

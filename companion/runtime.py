@@ -1,0 +1,256 @@
+"""The companion loop: telemetry in -> peers -> NSB -> controller -> setpoint out.
+
+Runs on the autopilot's clock: every control step is triggered by a state
+message and stamped with its time, so lockstep (faster than real time) and
+real-time flights are the same code path. Wall time is used only to notice
+that the autopilot has gone silent.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from companion.control.guidance import controller_model, make_guidance, yaw_gains
+from companion.control.prediction import predict_state
+from companion.control.saturated import (control, displaced_point, displaced_point_velocity,
+                                         yaw_torque)
+from companion.control.setpoints import RateLoopModel, rate_setpoint
+from companion.frames import quat_to_rotation
+from companion.link.mavlink import LinkError, MavlinkLink
+from companion.link.mavlink_codec import mavlink
+from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
+
+EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
+AUTOPILOT_LOSS_S = 3.0
+
+
+class Phase(Enum):
+    STREAMING = "streaming"  # keep-alive setpoints before asking for offboard
+    REQUEST_OFFBOARD = "request offboard"
+    REQUEST_ARM = "request arm"
+    ENGAGED = "engaged"
+    ENDING = "ending"
+    DONE = "done"
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """One telemetry sample, NED/FRD, autopilot time."""
+
+    time_s: float
+    position: np.ndarray  # centre of mass, m
+    attitude: np.ndarray  # quaternion body -> NED
+    velocity_body: np.ndarray  # m/s
+    rates: np.ndarray  # rad/s
+
+
+def state_from_odometry(msg) -> VehicleState | None:
+    q = np.array(msg.q, float)
+    vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
+    if not (np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5 and all(map(math.isfinite, vals))):
+        return None
+    q = q / np.linalg.norm(q)
+    v = np.array(vals[3:6])
+    if msg.child_frame_id != mavlink.MAV_FRAME_BODY_FRD:  # velocity given in NED
+        v = quat_to_rotation(q).T @ v
+    return VehicleState(msg.time_usec * 1e-6, np.array(vals[0:3]), q, v, np.array(vals[6:9]))
+
+
+class Companion:
+    def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
+                 log=None, set_thrust_option: bool = False, peers=None):
+        self.mission = mission
+        self.vehicle = mission.vehicle(vehicle_id)
+        self.link = link
+        self.profile = PROFILES[profile]
+        self.log = log or (lambda m: print(f"companion {vehicle_id}: {m}", file=sys.stderr, flush=True))
+        self.set_thrust_option = set_thrust_option
+        self.peers = peers  # object with .positions(t) -> (k, 3) NED, or None
+        sim = mission.spec.simulation
+        self.control_rate = sim.control_rate_hz
+        self.duration = sim.duration_s
+        self.model = controller_model(mission)
+        self.yaw = yaw_gains(mission)
+        self.guidance = make_guidance(mission, [self.vehicle])
+        af = mission.airframe
+        self.rate_model = RateLoopModel(np.array([40.0, 40.0, 15.0]), af.max_total_thrust, af.inertia)
+        self.horizon = 0.5 / self.control_rate + mission.spec.controller.latency_s
+        self.phase = Phase.STREAMING
+        self.first_state_t: float | None = None
+        self.t0: float | None = None
+        self.last_wrench = np.array([af.mass * 9.81, 0.0, 0.0, 0.0])
+        self._pending: dict[int, float] = {}  # command -> autopilot time sent
+        self._last_state_t = -1.0
+        self.exit_code = EXIT_DONE
+        self.thrust_ok = profile == "px4"
+
+    # -- the loop -------------------------------------------------------------
+    def run(self, stop=None, heartbeat_timeout_s: float = 10.0) -> int:
+        hb = self.link.wait_heartbeat(heartbeat_timeout_s)
+        self.log(f"autopilot {hb.get_srcSystem()}/{hb.get_srcComponent()} found "
+                 f"({'PX4' if hb.autopilot == 12 else 'ArduPilot' if hb.autopilot == 3 else hb.autopilot})")
+        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, self.control_rate)
+        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
+        if self.profile.thrust_param:
+            self.link.request_param(self.profile.thrust_param)
+        while self.phase is not Phase.DONE:
+            if stop is not None and stop():
+                self.log("stopping on request")
+                return self.exit_code
+            if self.link.autopilot_silent_for() > AUTOPILOT_LOSS_S:
+                self.log(f"autopilot lost: no heartbeat for {AUTOPILOT_LOSS_S:g} s; stopped commanding")
+                return EXIT_LINK
+            msg = self.link.recv(0.2)
+            if msg is None:
+                continue
+            mtype = msg.get_type()
+            if mtype == "ODOMETRY":
+                state = state_from_odometry(msg)
+                if state is None:
+                    self.link.stats.rx_bad += 1
+                    continue
+                self.on_state(state)
+            elif mtype == "COMMAND_ACK":
+                self.on_ack(msg)
+            elif mtype == "HEARTBEAT" and msg is self.link.heartbeat:
+                self.on_heartbeat(msg)
+            elif mtype == "PARAM_VALUE":
+                self.on_param(msg)
+            elif mtype == "STATUSTEXT":
+                self.log(f"autopilot says: {msg.text}")
+        return self.exit_code
+
+    def on_param(self, msg) -> None:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+        if name.rstrip("\x00") != self.profile.thrust_param:
+            return
+        value = int(round(msg.param_value))
+        if value & self.profile.thrust_bit:
+            self.thrust_ok = True
+        elif self.set_thrust_option:
+            self.log(f"setting {name} bit {self.profile.thrust_bit} so thrust is thrust, not climb rate")
+            self.link.set_param(name, value | self.profile.thrust_bit, mavlink.MAV_PARAM_TYPE_INT32)
+        else:
+            self.log(f"refusing to fly: {name} = {value} lacks bit {self.profile.thrust_bit}, so "
+                     f"ArduPilot would read thrust as a climb rate (pass --set-guid-options to set it)")
+            self.exit_code = EXIT_ABORTED
+            self.phase = Phase.DONE
+
+    def on_heartbeat(self, msg) -> None:
+        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        if self.phase is Phase.ENGAGED and not (armed and self.profile.in_offboard(msg.custom_mode)):
+            self.log(f"autopilot left offboard (now {self.profile.mode_name(msg.custom_mode)}, "
+                     f"{'armed' if armed else 'disarmed'}); not re-engaging")
+            self.exit_code = EXIT_ABORTED
+            self.phase = Phase.DONE
+
+    def on_ack(self, msg) -> None:
+        cmd, result = msg.command, msg.result
+        if cmd not in self._pending:
+            return
+        del self._pending[cmd]
+        ok = result == mavlink.MAV_RESULT_ACCEPTED
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE and self.phase is Phase.REQUEST_OFFBOARD:
+            if ok:
+                self.log("offboard accepted")
+                self.phase = Phase.REQUEST_ARM
+                self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            else:
+                self.log(f"offboard refused (result {result}); retrying")
+                self.phase = Phase.STREAMING
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM and self.phase is Phase.REQUEST_ARM:
+            if ok:
+                self.log("armed; engaging")
+                self.phase = Phase.ENGAGED
+            else:
+                self.log(f"arming refused (result {result}); aborting")
+                self.exit_code = EXIT_ABORTED
+                self.phase = Phase.DONE
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE and self.phase is Phase.ENDING:
+            self.log(f"mission complete: {self.mission.spec.end_action} "
+                     f"{'accepted' if ok else f'refused ({result})'}")
+            self.phase = Phase.DONE
+
+    def _send_command(self, cmd: int, *params: float) -> None:
+        self.link.command(cmd, *params)
+        self._pending[cmd] = self._last_state_t
+
+    def on_state(self, s: VehicleState) -> None:
+        if s.time_s <= self._last_state_t:
+            return  # duplicate or reordered sample
+        self._last_state_t = s.time_s
+        if self.first_state_t is None:
+            self.first_state_t = s.time_s
+        ms = int(round(s.time_s * 1000))
+        for cmd, sent in list(self._pending.items()):  # retry unanswered commands
+            if s.time_s - sent > 1.0:
+                self._send_command(cmd, *self._command_params(cmd))
+        if self.phase is Phase.STREAMING and self.thrust_ok and s.time_s - self.first_state_t >= 1.0:
+            self.phase = Phase.REQUEST_OFFBOARD
+            self._send_command(mavlink.MAV_CMD_DO_SET_MODE, *self.profile.mode_params("offboard"))
+        if self.phase is Phase.ENGAGED:
+            if self.t0 is None:
+                self.t0 = s.time_s
+            t = s.time_s - self.t0
+            if t >= self.duration:
+                self.phase = Phase.ENDING
+                self._send_command(mavlink.MAV_CMD_DO_SET_MODE,
+                                   *self.profile.mode_params("hold" if self.mission.spec.end_action == "hold" else "land"))
+            else:
+                rates, thrust = self.control_step(t, s)
+                self.link.send_rates(ms, rates, thrust, TYPE_MASK_BODY_RATES)
+                return
+        # keep-alive: level, zero thrust on the ground (PX4 needs the stream before OFFBOARD)
+        self.link.send_rates(ms, (0.0, 0.0, 0.0), 0.0, TYPE_MASK_BODY_RATES)
+
+    def _command_params(self, cmd: int):
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            return (1.0,)
+        if self.phase is Phase.ENDING:
+            return self.profile.mode_params("hold" if self.mission.spec.end_action == "hold" else "land")
+        return self.profile.mode_params("offboard")
+
+    def control_step(self, t: float, s: VehicleState):
+        """Guidance and the saturated controller for mission time t -> (rates, thrust)."""
+        m = self.model
+        R = quat_to_rotation(s.attitude)
+        h = self.horizon
+        pc_h, R_h, vb_h, w_h = predict_state(m, s.position, R, s.velocity_body, s.rates,
+                                             self.last_wrench, h)
+        p_o = displaced_point(m, s.position, R)
+        others = self.mission.obstacles
+        if self.peers is not None:
+            others = np.vstack([others, self.peers.positions(s.time_s)])
+        ref = self.guidance.reference(t, p_o[None], others[None], 1.0 / self.control_rate)
+        p_r, v_r, a_r = ref.position[0], ref.velocity[0], ref.acceleration[0]
+        e1 = displaced_point(m, pc_h, R_h) - (p_r + h * v_r + 0.5 * h * h * a_r)
+        e2 = displaced_point_velocity(m, R_h, vb_h, w_h) - (v_r + h * a_r)
+        u = control(m, R_h, vb_h, w_h, e1, e2, a_r)
+        tz = yaw_torque(m, self.yaw, R_h, w_h)
+        wrench = np.array([u[2], u[0], u[1], tz])
+        self.last_wrench = wrench
+        return rate_setpoint(self.rate_model, wrench, w_h)
+
+
+def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
+                  profile: str = "px4", set_thrust_option: bool = False, stop=None,
+                  heartbeat_timeout_s: float = 10.0) -> int:
+    try:
+        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1)
+    except LinkError as exc:
+        print(f"companion {vehicle_id}: {exc}", file=sys.stderr)
+        return EXIT_LINK
+    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option)
+    try:
+        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
+    except LinkError as exc:
+        comp.log(f"{exc} on {connection}; is the autopilot running and sending to this endpoint?")
+        return EXIT_LINK
+    finally:
+        link.close()
+

@@ -1,0 +1,141 @@
+"""The MAVLink transport: the SITL autopilots in this process, one companion
+process per vehicle over real UDP sockets on loopback.
+
+The mission clock starts when every vehicle is armed in OFFBOARD (the
+companions start theirs at the next telemetry sample, the same tick); the
+series and the summary cover ``duration_s`` from there.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from companion.control.guidance import controller_model
+from companion.control.saturated import displaced_point, displaced_point_velocity
+from sitl.autopilot import Mode
+from sitl.dynamics import rotation_matrices
+from sitl.inproc import RunResult
+from sitl.mavlink_server import SitlServer
+from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
+
+CONNECT_TIMEOUT_S = 30.0
+ENGAGE_TIMEOUT_S = 30.0
+
+
+class RunError(RuntimeError):
+    """A child failed or the vehicles never engaged: the run cannot go on."""
+
+
+def _spawn(mission_file, vehicle_id: str, port: int, address: str):
+    cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vehicle_id,
+           "--mavlink", f"udpin:{address}:{port}"]
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+
+
+def _check_children(procs, ids) -> None:
+    for vid, p in zip(ids, procs):
+        code = p.poll()
+        if code is not None:
+            raise RunError(f"companion {vid} exited with code {code}")
+
+
+def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
+                port_base: int | None = None, log=None) -> tuple[RunResult, dict]:
+    log = log or (lambda m: print(m, file=sys.stderr))
+    spec = mission.spec
+    off = spec.sitl.offboard_port_base if port_base is None else port_base
+    loc = spec.sitl.local_port_base if port_base is None else port_base + 40
+    server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
+                        local_port_base=loc, log=log)
+    ids = mission.vehicle_ids
+    procs = []
+    model = controller_model(mission)
+    sim = spec.simulation
+    ticks = int(round(sim.duration_s * sim.control_rate_hz))
+    log_every = int(round(sim.control_rate_hz / sim.log_rate_hz))
+    rec = {k: np.full((ticks + 1, len(ids)) + shape, np.nan) for k, shape in SERIES_FIELDS.items()
+           if k not in DERIVED_FIELDS}
+    recorded = -1
+    interrupted = False
+    wall0 = time.perf_counter()
+    try:
+        procs = [_spawn(mission_file, vid, off + i, spec.sitl.bind_address) for i, vid in enumerate(ids)]
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S
+        while not all(ep.companion_seen_wall for ep in server.endpoints):
+            _check_children(procs, ids)
+            if time.monotonic() > deadline:
+                raise RunError(f"companions did not connect within {CONNECT_TIMEOUT_S:g} s")
+            server._serve_until(time.monotonic() + 0.05)
+        deadline = time.monotonic() + ENGAGE_TIMEOUT_S
+        while not all(ap.armed and ap.mode is Mode.OFFBOARD for ap in server.autopilots):
+            _check_children(procs, ids)
+            if time.monotonic() > deadline:
+                raise RunError(f"vehicles did not arm in OFFBOARD within {ENGAGE_TIMEOUT_S:g} s")
+            server.step()
+            if not lockstep:
+                server._serve_until(wall0 + server.t / speed)
+        t_start = server.t
+        wall_start = time.perf_counter()
+        for k in range(ticks + 1):
+            _check_children(procs, ids)
+            _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
+            if k < ticks:
+                server.step()
+                _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
+            recorded = k
+            if recorder is not None and k % log_every == 0:
+                recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS}
+                                | {"t": k / sim.control_rate_hz})
+            if k == ticks:
+                break
+            if not lockstep:
+                server._serve_until(wall_start + (server.t - t_start) / speed)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        server.close()
+        if recorder is not None:
+            recorder.close()
+    wall = time.perf_counter() - (wall_start if recorded >= 0 else wall0)
+    series = {f: v[: recorded + 1] for f, v in rec.items()}
+    series["t"] = np.arange(recorded + 1) / sim.control_rate_hz
+    fill_derived(series, mission.obstacles)
+    result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted)
+    return result, server.counters()
+
+
+def _record_state(server, rec, k, model, mission, t_mission) -> None:
+    x = server.x
+    R = rotation_matrices(x)
+    rec["p_c"][k] = x[:, 0:3]
+    rec["p_o"][k] = displaced_point(model, x[:, 0:3], R)
+    rec["v_o"][k] = displaced_point_velocity(model, R, x[:, 3:6], x[:, 10:13])
+    rec["q"][k] = x[:, 6:10]
+    rec["omega"][k] = x[:, 10:13]
+    rec["p_d"][k] = [v.reference(t_mission)[0] for v in mission.vehicles]
+    rec["thrust"][k] = server.last_wrench[:, 0]
+    rec["torque_cmd"][k] = server.last_wrench[:, 1:]
+    rec["rotor_speed"][k] = x[:, 13:17]
+
+
+def _record_setpoints(server, rec, k) -> None:
+    for i, ap in enumerate(server.autopilots):
+        sp = ap.setpoint
+        if sp is not None:
+            rec["thrust_cmd"][k, i] = sp.thrust * server.max_thrust
+            rec["thrust_sp"][k, i] = sp.thrust
+            if sp.rates is not None:
+                rec["rate_sp"][k, i] = sp.rates

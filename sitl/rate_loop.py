@@ -1,0 +1,49 @@
+"""The autopilot's inner body-rate loop: PID with feedforward -> torques.
+
+    tau = J (Kp e + Ki int(e) + Kd de/dt + Kff w_sp) + w x J w,  e = w_sp - w
+
+Gains are in physical units (1/s for Kp, angular acceleration per rate
+error), so the loop is airframe-independent. Pure and batched over vehicles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.frames import cross
+
+
+@dataclass
+class RateLoopGains:
+    p: np.ndarray = field(default_factory=lambda: np.array([40.0, 40.0, 15.0]))  # 1/s
+    i: np.ndarray = field(default_factory=lambda: np.array([5.0, 5.0, 2.0]))  # 1/s^2
+    d: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0]))  # dimensionless
+    ff: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0]))  # 1/s
+    i_limit: float = 2.0  # rad/s^2 of integral action, per axis
+
+
+class RateLoop:
+    def __init__(self, inertia: np.ndarray, n: int, gains: RateLoopGains | None = None):
+        self.inertia = np.asarray(inertia, float)
+        self.gains = gains or RateLoopGains()
+        self.integral = np.zeros((n, 3))
+        self.prev_error = np.zeros((n, 3))
+
+    def reset(self, rows) -> None:
+        self.integral[rows] = 0.0
+        self.prev_error[rows] = 0.0
+
+    def torque(self, rate_sp: np.ndarray, omega: np.ndarray, dt: float, active=None) -> np.ndarray:
+        """Torques (N, 3) for body-rate setpoints (N, 3); ``active`` rows integrate."""
+        g = self.gains
+        err = rate_sp - omega
+        if active is None:
+            active = np.ones(len(err), bool)
+        self.integral[active] = np.clip(self.integral[active] + g.i * err[active] * dt,
+                                        -g.i_limit, g.i_limit)
+        d_err = (err - self.prev_error) / dt
+        self.prev_error = err
+        acc = g.p * err + self.integral + g.d * d_err + g.ff * rate_sp
+        return self.inertia * acc + cross(omega, self.inertia * omega)
