@@ -25,6 +25,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ardupilot: set GUID_OPTIONS bit 3 so thrust is thrust (otherwise refuse to fly)")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="give up if no autopilot heartbeat arrives within S seconds (default %(default)s)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="use peers' states of the same autopilot step (the SITL in lockstep)")
+    z = p.add_argument_group("Zenoh peer sharing (multi-vehicle missions; defaults from the mission's zenoh section)")
+    z.add_argument("--zenoh-mode", choices=["peer", "client"], default=None)
+    z.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7450 (repeatable)")
+    z.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT",
+                   help="Zenoh endpoint (peer or zenohd router) to connect to (repeatable)")
+    z.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="Zenoh JSON5 config file, e.g. with user/password or TLS")
 
 
 def run(args) -> int:
@@ -44,9 +54,16 @@ def run(args) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    from companion.peers.zenoh_link import ZenohSettings
+    z = mission.spec.zenoh
+    settings = ZenohSettings(mode=args.zenoh_mode or z.mode,
+                             listen=args.zenoh_listen if args.zenoh_listen is not None else z.listen,
+                             connect=args.zenoh_connect if args.zenoh_connect is not None else z.connect,
+                             config_file=args.zenoh_config or z.config_file)
     return run_companion(mission, args.vehicle, args.mavlink, args.baud, args.autopilot,
                          args.set_guid_options, stop=lambda: bool(stopping),
-                         heartbeat_timeout_s=args.heartbeat_timeout)
+                         heartbeat_timeout_s=args.heartbeat_timeout, zenoh_settings=settings,
+                         lockstep=args.lockstep)
 
 
 def main(argv=None) -> int:

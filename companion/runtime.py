@@ -63,14 +63,18 @@ def state_from_odometry(msg) -> VehicleState | None:
 
 class Companion:
     def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
-                 log=None, set_thrust_option: bool = False, peers=None):
+                 log=None, set_thrust_option: bool = False, peers=None, lockstep: bool = False):
         self.mission = mission
         self.vehicle = mission.vehicle(vehicle_id)
         self.link = link
         self.profile = PROFILES[profile]
         self.log = log or (lambda m: print(f"companion {vehicle_id}: {m}", file=sys.stderr, flush=True))
         self.set_thrust_option = set_thrust_option
-        self.peers = peers  # object with .positions(t) -> (k, 3) NED, or None
+        self.peers = peers  # ZenohPeers (or any object with its interface), or None
+        self.lockstep = lockstep
+        self.expected_peers = set(mission.vehicle_ids) - {vehicle_id}
+        self.peer_wait_timeouts = 0
+        self.peer_ages: list[float] = []  # real-time mode: age of the freshest peer data used
         sim = mission.spec.simulation
         self.control_rate = sim.control_rate_hz
         self.duration = sim.duration_s
@@ -86,6 +90,7 @@ class Companion:
         self.last_wrench = np.array([af.mass * 9.81, 0.0, 0.0, 0.0])
         self._pending: dict[int, float] = {}  # command -> autopilot time sent
         self._last_state_t = -1.0
+        self._arm_due = False
         self.exit_code = EXIT_DONE
         self.thrust_ok = profile == "px4"
 
@@ -156,10 +161,10 @@ class Companion:
         del self._pending[cmd]
         ok = result == mavlink.MAV_RESULT_ACCEPTED
         if cmd == mavlink.MAV_CMD_DO_SET_MODE and self.phase is Phase.REQUEST_OFFBOARD:
-            if ok:
+            if ok:  # arm at the next telemetry, before its setpoint: repeatable in lockstep
                 self.log("offboard accepted")
                 self.phase = Phase.REQUEST_ARM
-                self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+                self._arm_due = True
             else:
                 self.log(f"offboard refused (result {result}); retrying")
                 self.phase = Phase.STREAMING
@@ -190,7 +195,12 @@ class Companion:
         for cmd, sent in list(self._pending.items()):  # retry unanswered commands
             if s.time_s - sent > 1.0:
                 self._send_command(cmd, *self._command_params(cmd))
-        if self.phase is Phase.STREAMING and self.thrust_ok and s.time_s - self.first_state_t >= 1.0:
+        self._exchange_with_peers(s)
+        if self._arm_due:
+            self._arm_due = False
+            self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if self.phase is Phase.STREAMING and self.thrust_ok and s.time_s - self.first_state_t >= 1.0 \
+                and self._peers_ready(s.time_s):
             self.phase = Phase.REQUEST_OFFBOARD
             self._send_command(mavlink.MAV_CMD_DO_SET_MODE, *self.profile.mode_params("offboard"))
         if self.phase is Phase.ENGAGED:
@@ -208,6 +218,43 @@ class Companion:
         # keep-alive: level, zero thrust on the ground (PX4 needs the stream before OFFBOARD)
         self.link.send_rates(ms, (0.0, 0.0, 0.0), 0.0, TYPE_MASK_BODY_RATES)
 
+    def _exchange_with_peers(self, s: VehicleState) -> None:
+        if self.peers is None:
+            return
+        m = self.model
+        R = quat_to_rotation(s.attitude)
+        time_us = int(round(s.time_s * 1e6))
+        self.peers.publish(time_us, displaced_point(m, s.position, R),
+                           displaced_point_velocity(m, R, s.velocity_body, s.rates))
+        table = self.peers.table
+        if self.lockstep:  # use the peers' states of this same autopilot step
+            def have_all():
+                return all(pid in table.peers and table.peers[pid].state.time_us >= time_us
+                           for pid in table.alive)
+            if not self.peers.wait(have_all, s.time_s, self.mission.spec.zenoh.lockstep_timeout_s):
+                self.peer_wait_timeouts += 1
+                if self.peer_wait_timeouts in (1, 10, 100):
+                    missing = sorted(p for p in table.alive if p not in table.states_at(time_us))
+                    self.log(f"lockstep: no state of {missing} for t={s.time_s:.3f} s within "
+                             f"{self.mission.spec.zenoh.lockstep_timeout_s:g} s wall "
+                             f"(count {self.peer_wait_timeouts})")
+        else:
+            self.peers.pump(s.time_s)
+        for kind, pid in table.events:
+            self.log(f"peer {pid}: {kind}")
+        table.events.clear()
+
+    def _peers_ready(self, now: float) -> bool:
+        """Before engaging, wait (up to 20 s of autopilot time) for every mission peer."""
+        if self.peers is None or self.expected_peers <= self.peers.table.alive:
+            return True
+        if now - self.first_state_t > 20.0:
+            if not getattr(self, "_said_missing", False):
+                self.log(f"engaging without peers {sorted(self.expected_peers - self.peers.table.alive)}")
+                self._said_missing = True
+            return True
+        return False
+
     def _command_params(self, cmd: int):
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return (1.0,)
@@ -224,9 +271,13 @@ class Companion:
                                              self.last_wrench, h)
         p_o = displaced_point(m, s.position, R)
         others = self.mission.obstacles
-        if self.peers is not None:
-            others = np.vstack([others, self.peers.positions(s.time_s)])
-        ref = self.guidance.reference(t, p_o[None], others[None], 1.0 / self.control_rate)
+        radius = None
+        if self.peers is not None and self.guidance.nsb is not None:
+            pos, rad, _ = self.peers.table.avoidance_set(s.time_s, self.guidance.nsb.d)
+            others = np.vstack([others, pos])
+            radius = np.concatenate([np.full(len(self.mission.obstacles), self.guidance.nsb.d), rad])[None]
+        ref = self.guidance.reference(t, p_o[None], others[None], 1.0 / self.control_rate,
+                                      radius=radius)
         p_r, v_r, a_r = ref.position[0], ref.velocity[0], ref.acceleration[0]
         e1 = displaced_point(m, pc_h, R_h) - (p_r + h * v_r + 0.5 * h * h * a_r)
         e2 = displaced_point_velocity(m, R_h, vb_h, w_h) - (v_r + h * a_r)
@@ -239,18 +290,35 @@ class Companion:
 
 def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                   profile: str = "px4", set_thrust_option: bool = False, stop=None,
-                  heartbeat_timeout_s: float = 10.0) -> int:
+                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False) -> int:
     try:
         link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1)
     except LinkError as exc:
         print(f"companion {vehicle_id}: {exc}", file=sys.stderr)
         return EXIT_LINK
-    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option)
+    peers = None
+    if zenoh_settings is not None and len(mission.vehicles) > 1:
+        from companion.peers.table import PeerTable
+        from companion.peers.zenoh_link import ZenohPeers
+        z = mission.spec.zenoh
+        try:
+            peers = ZenohPeers(mission.spec.swarm, vehicle_id, zenoh_settings,
+                               PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
+        except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
+            print(f"companion {vehicle_id}: cannot open the Zenoh session: {exc}", file=sys.stderr)
+            link.close()
+            return EXIT_LINK
+    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
+                     peers=peers, lockstep=lockstep)
     try:
         return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
     except LinkError as exc:
         comp.log(f"{exc} on {connection}; is the autopilot running and sending to this endpoint?")
         return EXIT_LINK
     finally:
+        if peers is not None:
+            comp.log(f"peer payloads dropped: {peers.table.dropped or 'none'}; "
+                     f"lockstep waits timed out: {comp.peer_wait_timeouts}")
+            peers.close()
         link.close()
 

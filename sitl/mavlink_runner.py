@@ -30,9 +30,18 @@ class RunError(RuntimeError):
     """A child failed or the vehicles never engaged: the run cannot go on."""
 
 
-def _spawn(mission_file, vehicle_id: str, port: int, address: str):
-    cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vehicle_id,
-           "--mavlink", f"udpin:{address}:{port}"]
+def _spawn(mission, mission_file, index: int, port: int, lockstep: bool):
+    spec = mission.spec
+    vid = mission.vehicles[index].id
+    cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
+           "--mavlink", f"udpin:{spec.sitl.bind_address}:{port}"]
+    if lockstep:
+        cmd.append("--lockstep")
+    z = spec.zenoh
+    if not z.listen and not z.connect and z.mode == "peer":  # embedded: arrange loopback endpoints
+        cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{z.port_base + index}"]
+        if index > 0:
+            cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{z.port_base}"]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 
 
@@ -63,7 +72,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     interrupted = False
     wall0 = time.perf_counter()
     try:
-        procs = [_spawn(mission_file, vid, off + i, spec.sitl.bind_address) for i, vid in enumerate(ids)]
+        procs = [_spawn(mission, mission_file, i, off + i, lockstep) for i in range(len(ids))]
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
             _check_children(procs, ids)
@@ -134,7 +143,7 @@ def _record_state(server, rec, k, model, mission, t_mission) -> None:
 def _record_setpoints(server, rec, k) -> None:
     for i, ap in enumerate(server.autopilots):
         sp = ap.setpoint
-        if sp is not None:
+        if sp is not None and ap.armed and ap.mode is Mode.OFFBOARD:
             rec["thrust_cmd"][k, i] = sp.thrust * server.max_thrust
             rec["thrust_sp"][k, i] = sp.thrust
             if sp.rates is not None:

@@ -48,9 +48,10 @@ class Guidance:
         refs = [v.reference(t) for v in self.vehicles]
         return tuple(np.array([r[k] for r in refs]) for k in range(3))
 
-    def reference(self, t: float, p_o, others, dt: float, valid=None) -> Reference:
+    def reference(self, t: float, p_o, others, dt: float, valid=None, radius=None) -> Reference:
         """The references at time t. ``others`` (N, M, 3) are the positions of
-        the peers and obstacles each vehicle avoids; ``valid`` (N, M) masks rows."""
+        the peers and obstacles each vehicle avoids; ``valid`` (N, M) masks rows;
+        ``radius`` (N, M) overrides the sphere radius per row."""
         p_d, p_d_dot, p_d_ddot = self.desired(t)
         n = len(self.vehicles)
         if self.nsb is None:
@@ -58,7 +59,7 @@ class Guidance:
         if self._generator is None:  # CLIK starts where the vehicles are
             self._generator = ReferenceGenerator(np.array(p_o, float), tau=self.filter_tau,
                                                  accel_max=self.accel_max)
-        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb, valid)
+        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb, valid, radius)
         p_r, v_r, a_r = self._generator.step(out.velocity, dt)
         return Reference(p_r, v_r, a_r, out.active)
 

@@ -63,19 +63,23 @@ def combine(p1_dot, J1, p2_dot, params: NsbParams):
     return p1_dot + null @ p2_dot
 
 
-def avoidance_velocity(r_hat, dist, params: NsbParams):
-    """p1_dot = J1^+ lambda1 (d - dist) of eq (44), with J1 the stacked rows r_hat."""
+def avoidance_velocity(r_hat, dist, params: NsbParams, radius=None):
+    """p1_dot = J1^+ lambda1 (d - dist) of eq (44), with J1 the stacked rows r_hat.
+
+    ``radius`` (k,) replaces d per row (stale peers, velocity-aware spheres)."""
+    d = np.full(len(dist), params.d) if radius is None else np.asarray(radius, float)
     if r_hat.shape[0] == 1:  # J1^+ of a unit row is its transpose
-        return r_hat[0] * (params.lambda1 * (params.d - dist[0]))
-    return np.linalg.pinv(r_hat) @ (params.lambda1 * (params.d - dist))
+        return r_hat[0] * (params.lambda1 * (d[0] - dist[0]))
+    return np.linalg.pinv(r_hat) @ (params.lambda1 * (d - dist))
 
 
-def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None) -> NsbOutput:
+def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None, radius=None) -> NsbOutput:
     """The supervisor's reference velocity at the (reference) positions p.
 
     Batched: p, p_d, p_d_dot (N, 3); others (N, M, 3), rows that are not
-    finite or masked out by ``valid`` (N, M) are ignored. The common cases
-    (no or one active row) are vectorised; two or more rows take the general
+    finite or masked out by ``valid`` (N, M) are ignored. ``radius`` (N, M)
+    gives each row its own sphere radius instead of d. The common cases (no
+    or one active row) are vectorised; two or more rows take the general
     pseudo-inverse per vehicle.
     """
     p = np.asarray(p, float)
@@ -86,7 +90,8 @@ def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None) -> NsbO
     usable = np.isfinite(dist) if valid is None else (np.asarray(valid, bool) & np.isfinite(dist))
     dist_u = np.where(usable, dist, np.inf)
     nearest = dist_u.min(axis=1) if dist.shape[1] else np.full(len(p), np.inf)
-    inside = (dist_u < params.d) & (dist_u > 1e-9)
+    rad = np.full(dist.shape, params.d) if radius is None else np.broadcast_to(radius, dist.shape)
+    inside = (dist_u < rad) & (dist_u > 1e-9)
     count = inside.sum(axis=1)
 
     p2 = np.asarray(p_d_dot, float) + params.lambda2 * (np.asarray(p_d, float) - p)
@@ -96,7 +101,7 @@ def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None) -> NsbO
     if one.size:
         j = inside[one].argmax(axis=1)
         r = diff[one, j] / dist_u[one, j][:, None]
-        p1 = r * (params.lambda1 * (params.d - dist_u[one, j]))[:, None]
+        p1 = r * (params.lambda1 * (rad[one, j] - dist_u[one, j]))[:, None]
         if params.saturated:
             p1 = clip_components(p1, params.s_max1)
         out[one] = p1 + s2[one] - r * np.einsum("ni,ni->n", r, s2[one])[:, None]
@@ -104,7 +109,8 @@ def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None) -> NsbO
         rows = np.flatnonzero(inside[i])
         rows = rows[np.argsort(dist_u[i, rows], kind="stable")]
         r_hat = diff[i, rows] / dist_u[i, rows][:, None]
-        out[i] = combine(avoidance_velocity(r_hat, dist_u[i, rows], params), r_hat, p2[i], params)
+        out[i] = combine(avoidance_velocity(r_hat, dist_u[i, rows], params, rad[i, rows]), r_hat,
+                         p2[i], params)
     return NsbOutput(out, count, nearest)
 
 

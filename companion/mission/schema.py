@@ -160,6 +160,24 @@ class SitlSpec(_Strict):
     lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for a companion's answer
 
 
+class ZenohSpec(_Strict):
+    """Peer sharing. The default is embedded: peer mode, no multicast, the
+    runner arranges loopback endpoints (vehicle i listens on port_base + i
+    and connects to port_base). Set listen/connect (Zenoh endpoint strings,
+    e.g. tcp/192.168.1.10:7447) or mode: client with a zenohd router in
+    connect to span machines; config_file is a Zenoh JSON5 config (user /
+    password or TLS) that these fields are applied on top of."""
+
+    mode: Literal["peer", "client"] = "peer"
+    port_base: Annotated[int, Field(ge=1024, le=65000)] = 7450
+    listen: list[str] = []
+    connect: list[str] = []
+    config_file: str | None = None
+    stale_after_s: PositiveFloat = 0.5
+    peer_timeout_s: PositiveFloat = 3.0  # no state for this long: the peer is lost
+    lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for peers' states of a step
+
+
 class SuccessSpec(_Strict):
     """The mission's own pass/fail criteria; absent ones are not checked."""
 
@@ -190,5 +208,6 @@ class MissionSpec(_Strict):
     obstacles: list[ObstacleSpec] = []
     simulation: SimulationSpec
     sitl: SitlSpec = SitlSpec()
+    zenoh: ZenohSpec = ZenohSpec()
     end_action: Literal["hold", "land"] = "hold"  # what the companion asks for at the end
     success: SuccessSpec = SuccessSpec()

@@ -1,0 +1,99 @@
+"""What a companion knows of its peers, and the safety policy for stale data.
+
+Pure: times are the companion's own autopilot clock when a sample arrived
+(so peers' clocks need not agree). Policy, per peer:
+
+- **fresh** (last sample younger than ``stale_after_s``): avoided at its
+  reported p_o with the mission's sphere radius d;
+- **stale** (no sample for longer): still avoided at its last known p_o, with
+  the radius grown by ``speed_bound * age`` (as far as it could have moved);
+- **lost** (no sample for ``lost_after_s``): dropped from the avoidance. A
+  token that goes (the process left or crashed) is logged at once, but the
+  last position is still avoided, growing, until then: a vehicle whose
+  companion died is still in the air, held and then landed by its
+  autopilot's own failsafe where it was.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from companion.peers.codec import PayloadError, PeerState, decode
+
+
+@dataclass
+class PeerRecord:
+    state: PeerState
+    received_at: float  # own autopilot time, s
+    alive: bool = True
+
+
+@dataclass
+class PeerTable:
+    own_id: str
+    stale_after_s: float = 0.5
+    lost_after_s: float = 3.0
+    speed_bound: float = 3.5  # m/s, how fast a peer may move while unheard
+    peers: dict[str, PeerRecord] = field(default_factory=dict)
+    alive: set = field(default_factory=set)
+    dropped: dict[str, int] = field(default_factory=dict)
+    events: list = field(default_factory=list)  # (kind, peer id) for the log
+
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] = self.dropped.get(reason, 0) + 1
+
+    def on_token(self, peer_id: str, present: bool) -> None:
+        if peer_id == self.own_id:
+            return
+        if present and peer_id not in self.alive:
+            self.alive.add(peer_id)
+            self.events.append(("appeared", peer_id))
+        elif not present and peer_id in self.alive:
+            self.alive.discard(peer_id)
+            self.events.append(("token lost", peer_id))
+            if peer_id in self.peers:
+                self.peers[peer_id].alive = False
+
+    def on_payload(self, key_id: str, payload: bytes, now: float) -> PeerState | None:
+        """A sample from the key ``.../vehicles/<key_id>/state``; None if dropped."""
+        if key_id == self.own_id:
+            return None
+        try:
+            state = decode(payload, expected_id=key_id)
+        except PayloadError as exc:
+            self._drop(exc.reason)
+            return None
+        rec = self.peers.get(key_id)
+        if rec is not None and state.time_us < rec.state.time_us:
+            self._drop("out_of_order")
+            return None
+        self.peers[key_id] = PeerRecord(state, now, alive=True)
+        return state
+
+    def avoidance_set(self, now: float, d: float):
+        """(positions (k, 3), radii (k,), ids) of the peers to avoid now."""
+        pos, rad, ids = [], [], []
+        for pid, rec in sorted(self.peers.items()):
+            age = now - rec.received_at
+            if age > self.lost_after_s:  # lost for good
+                continue
+            grow = self.speed_bound * max(0.0, age - self.stale_after_s)
+            pos.append(rec.state.position)
+            rad.append(d + grow)
+            ids.append(pid)
+        return np.array(pos, float).reshape(-1, 3), np.array(rad, float), ids
+
+    def status(self, peer_id: str, now: float) -> str:
+        rec = self.peers.get(peer_id)
+        if rec is None:
+            return "unknown"
+        age = now - rec.received_at
+        if age > self.lost_after_s:
+            return "lost"
+        return "fresh" if age <= self.stale_after_s else "stale"
+
+    def states_at(self, time_us: int) -> set:
+        """Peers whose latest sample carries exactly this time stamp (lockstep)."""
+        return {pid for pid, rec in self.peers.items() if rec.state.time_us == time_us}

@@ -1,0 +1,120 @@
+"""Peer sharing over Eclipse Zenoh: a thin shell around :class:`PeerTable`.
+
+Key expressions (``<swarm>`` from the mission, so swarms do not see each other):
+
+- ``quadswarm/<swarm>/vehicles/<id>/state``: each companion's p_o and velocity
+  (payload: :mod:`companion.peers.codec`);
+- ``quadswarm/<swarm>/alive/<id>``: its liveliness token.
+
+Session defaults: peer mode, multicast scouting off, explicit loopback
+endpoints. Zenoh's callbacks run on its own threads; they only queue samples,
+which the companion's loop applies (:meth:`pump`). Sessions are closed
+explicitly, also on errors and signals: an open session keeps the process alive.
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+from companion.peers.codec import encode
+from companion.peers.table import PeerTable
+
+
+@dataclass(frozen=True)
+class ZenohSettings:
+    mode: str = "peer"
+    listen: list = field(default_factory=list)
+    connect: list = field(default_factory=list)
+    config_file: str | None = None  # a Zenoh JSON5 config (auth, TLS); the fields above override it
+
+
+def _config(settings: ZenohSettings):
+    import zenoh
+    cfg = zenoh.Config.from_file(settings.config_file) if settings.config_file else zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(settings.mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    if settings.listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
+    if settings.connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(list(settings.connect)))
+    return cfg
+
+
+class ZenohPeers:
+    def __init__(self, swarm: str, own_id: str, settings: ZenohSettings, table: PeerTable):
+        import zenoh
+        self.table = table
+        self.prefix = f"quadswarm/{swarm}"
+        self._queue: deque = deque()
+        self._cond = threading.Condition()
+        self.session = zenoh.open(_config(settings))
+        try:
+            self._pub = self.session.declare_publisher(f"{self.prefix}/vehicles/{own_id}/state")
+            self._sub = self.session.declare_subscriber(f"{self.prefix}/vehicles/*/state", self._on_state)
+            self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive/{own_id}")
+            self._alive_sub = self.session.liveliness().declare_subscriber(
+                f"{self.prefix}/alive/*", self._on_alive, history=True)
+        except Exception:
+            self.session.close()
+            raise
+        self._seq = 0
+
+    # zenoh threads: queue only
+    def _on_state(self, sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            payload = bytes(sample.payload.to_bytes())
+        except Exception:  # noqa: BLE001
+            payload = b""
+        self._push(("state", key.split("/")[-2] if key.count("/") >= 3 else "", payload))
+
+    def _on_alive(self, sample) -> None:
+        import zenoh
+        self._push(("alive", str(sample.key_expr).rsplit("/", 1)[-1],
+                    sample.kind == zenoh.SampleKind.PUT))
+
+    def _push(self, item) -> None:
+        with self._cond:
+            self._queue.append(item)
+            self._cond.notify_all()
+
+    # companion thread
+    def publish(self, time_us: int, position, velocity) -> None:
+        self._seq += 1
+        self._pub.put(encode(self.table.own_id, self._seq, time_us, position, velocity))
+
+    def pump(self, now: float) -> None:
+        while True:
+            with self._cond:
+                if not self._queue:
+                    return
+                kind, peer, data = self._queue.popleft()
+            if kind == "state":
+                self.table.on_payload(peer, data, now)
+            else:
+                self.table.on_token(peer, data)
+
+    def wait(self, condition, now: float, timeout_s: float) -> bool:
+        """Pump samples until ``condition()`` holds or ``timeout_s`` wall seconds pass."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            self.pump(now)
+            if condition():
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            with self._cond:
+                if not self._queue:
+                    self._cond.wait(min(remaining, 0.05))
+
+    def close(self) -> None:
+        try:
+            self._token.undeclare()
+        except Exception:  # noqa: BLE001
+            pass
+        self.session.close()
