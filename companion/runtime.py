@@ -290,7 +290,8 @@ class Companion:
 
 def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                   profile: str = "px4", set_thrust_option: bool = False, stop=None,
-                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False) -> int:
+                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
+                  report_path=None) -> int:
     try:
         link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1)
     except LinkError as exc:
@@ -321,4 +322,24 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                      f"lockstep waits timed out: {comp.peer_wait_timeouts}")
             peers.close()
         link.close()
+        if report_path is not None:
+            _write_report(report_path, comp, peers)
+
+
+def _write_report(path, comp: Companion, peers) -> None:
+    """The companion's counters as JSON (the runner folds them into summary.json)."""
+    import json
+    import os
+    report = {
+        "phase": comp.phase.value,
+        "mavlink": {"rx_messages": comp.link.stats.rx_messages, "rx_bad": comp.link.stats.rx_bad,
+                    "tx_setpoints": comp.link.stats.tx_setpoints, "tx_commands": comp.link.stats.tx_commands},
+        "peers": None if peers is None else {
+            "dropped": dict(peers.table.dropped), "lockstep_timeouts": comp.peer_wait_timeouts,
+            "seen": sorted(peers.table.peers)},
+    }
+    tmp = f"{path}.tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=2)
+    os.replace(tmp, path)
 

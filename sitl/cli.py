@@ -57,8 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--speed", type=float, default=None, metavar="N",
                        help="mavlink: free-running clock at N times real time instead of lockstep")
     run.add_argument("--port-base", type=int, default=None, metavar="PORT",
-                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+40+i "
-                          "(default: the mission's sitl section, 14540 / 14580)")
+                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+40+i, "
+                          "Zenoh peers listen on PORT+20+i (default: the mission's sitl and zenoh "
+                          "sections: 14540 / 14580 / 7450)")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory; default: a new runs/<mission>-<UTC time>/. "
                           "An existing non-empty DIR is refused unless --overwrite")
@@ -191,7 +192,7 @@ def _run(args) -> int:
             try:
                 result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
                                                lockstep=lockstep, speed=args.speed or 1.0,
-                                               port_base=args.port_base)
+                                               port_base=args.port_base, report_dir=out)
             except (RunError, OSError) as exc:
                 print(f"quadswarm run: {exc}", file=sys.stderr)
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,

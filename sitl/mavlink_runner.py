@@ -30,18 +30,20 @@ class RunError(RuntimeError):
     """A child failed or the vehicles never engaged: the run cannot go on."""
 
 
-def _spawn(mission, mission_file, index: int, port: int, lockstep: bool):
+def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int):
     spec = mission.spec
     vid = mission.vehicles[index].id
     cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
            "--mavlink", f"udpin:{spec.sitl.bind_address}:{port}"]
     if lockstep:
         cmd.append("--lockstep")
+    if report is not None:
+        cmd += ["--report", str(report)]
     z = spec.zenoh
     if not z.listen and not z.connect and z.mode == "peer":  # embedded: arrange loopback endpoints
-        cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{z.port_base + index}"]
+        cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{zenoh_base + index}"]
         if index > 0:
-            cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{z.port_base}"]
+            cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{zenoh_base}"]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 
 
@@ -53,7 +55,7 @@ def _check_children(procs, ids) -> None:
 
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
-                port_base: int | None = None, log=None) -> tuple[RunResult, dict]:
+                port_base: int | None = None, log=None, report_dir=None) -> tuple[RunResult, dict]:
     log = log or (lambda m: print(m, file=sys.stderr))
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
@@ -72,7 +74,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     interrupted = False
     wall0 = time.perf_counter()
     try:
-        procs = [_spawn(mission, mission_file, i, off + i, lockstep) for i in range(len(ids))]
+        reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
+        zenoh_base = spec.zenoh.port_base if port_base is None else port_base + 20
+        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base)
+                 for i in range(len(ids))]
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
             _check_children(procs, ids)
@@ -123,7 +128,15 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     series["t"] = np.arange(recorded + 1) / sim.control_rate_hz
     fill_derived(series, mission.obstacles)
     result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted)
-    return result, server.counters()
+    links = {vid: {"sitl": c} for vid, c in server.counters().items()}
+    if report_dir is not None:
+        import json
+        for vid in ids:
+            path = report_dir / f"companion_{vid}.json"
+            if path.exists():
+                links[vid]["companion"] = json.loads(path.read_text())
+                path.unlink()
+    return result, links
 
 
 def _record_state(server, rec, k, model, mission, t_mission) -> None:

@@ -122,7 +122,7 @@ class SitlServer:
         self.endpoints: list[Endpoint] = []
         for i, v in enumerate(mission.vehicles):
             sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
             sock.bind((spec.bind_address, base_loc + i))
             sock.setblocking(False)
             self.endpoints.append(Endpoint(i, i + 1, sock, (spec.bind_address, base_off + i),
@@ -293,13 +293,18 @@ class SitlServer:
                 return
             except OSError:
                 return
-            ep.peer = addr
+            _reset_parser(ep.mav)  # UDP: a frame never spans datagrams; leftovers are garbage
             try:
                 msgs = ep.mav.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 - malformed input is counted, never fatal
                 ep.counters.rx_bad += 1
-                ep.mav.buf = bytearray()
                 continue
+            if ep.mav.buf_len() > 0:  # a truncated frame at the end of the datagram
+                ep.counters.rx_bad += 1
+            good = [m for m in msgs if m.get_type() != "BAD_DATA"
+                    and not isinstance(m, mavlink.MAVLink_unknown)]
+            if good:  # only a sender of valid MAVLink becomes the peer we answer
+                ep.peer = addr
             for msg in msgs:
                 self._handle(ep, msg)
 
@@ -313,7 +318,7 @@ class SitlServer:
     # -- incoming ---------------------------------------------------------------
     def _handle(self, ep: Endpoint, msg) -> None:
         mtype = msg.get_type()
-        if mtype == "BAD_DATA":
+        if mtype == "BAD_DATA" or isinstance(msg, mavlink.MAVLink_unknown):  # unknown ids: CRC unchecked
             ep.counters.rx_bad += 1
             return
         ep.counters.rx_messages += 1
@@ -467,6 +472,13 @@ class SitlServer:
 
     def counters(self) -> dict:
         return {self.mission.vehicles[ep.index].id: vars(ep.counters).copy() for ep in self.endpoints}
+
+
+def _reset_parser(mav) -> None:
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
 
 
 def _param_id(raw) -> str:

@@ -1,6 +1,6 @@
 """The peer-state payload on ``quadswarm/<swarm>/vehicles/<id>/state``.
 
-Version 1, 128 bytes, little-endian (struct ``<2sBB16sIQ6d``):
+Version 1, 80 bytes, little-endian (struct ``<2sBB16sIQ6d``):
 
 ======  ======  ==========================================================
 offset  type    field

@@ -1,0 +1,40 @@
+"""Fixtures over real sockets on loopback: a SITL server thread, pymavlink clients."""
+
+import threading
+from pathlib import Path
+
+import pytest
+
+from harness import free_port_base
+
+MISSIONS = Path(__file__).resolve().parents[2] / "mission_configs"
+
+
+@pytest.fixture
+def port_base():
+    return free_port_base()
+
+
+@pytest.fixture
+def sitl_thread(port_base):
+    """A SitlServer for a one-vehicle mission, running at 4x real time in a thread."""
+    from companion.mission import load_mission
+    from sitl.mavlink_server import SitlServer
+
+    servers = []
+
+    def start(mission_name="paper_circle.yaml", speed=4.0, lockstep=False):
+        mission = load_mission(MISSIONS / mission_name)
+        server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=port_base,
+                            local_port_base=port_base + 40, log=lambda m: None)
+        stop = threading.Event()
+        thread = threading.Thread(target=server.run, kwargs={"stop": stop.is_set}, daemon=True)
+        thread.start()
+        servers.append((server, stop, thread))
+        return server
+
+    yield start
+    for server, stop, thread in servers:
+        stop.set()
+        thread.join(timeout=5)
+        server.close()

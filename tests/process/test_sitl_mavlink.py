@@ -1,0 +1,175 @@
+"""The SITL autopilot as a standard MAVLink client sees it."""
+
+import os
+import socket
+
+import numpy as np
+import pytest
+
+from harness import Client, wait_for
+from sitl.autopilot import Mode
+
+from pymavlink.dialects.v20 import common as mav
+
+OFFBOARD = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6, 0)
+HOLD = (mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 3)
+
+
+def stream_setpoints(client, seconds, thrust=0.0):
+    """Send body-rate setpoints at ~50 Hz of wall time while pumping replies."""
+    import time
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        client.conn.mav.set_attitude_target_send(0, 1, 1, 128, [1, 0, 0, 0], 0, 0, 0, thrust)
+        client.pump(0.02)
+
+
+@pytest.fixture
+def client(sitl_thread, port_base):
+    sitl_thread()
+    c = Client(port_base)
+    c.expect("HEARTBEAT")
+    yield c
+    c.close()
+
+
+def test_heartbeat_identifies_a_px4_quadrotor(client):
+    hb = client.expect("HEARTBEAT")
+    assert hb.type == mav.MAV_TYPE_QUADROTOR and hb.autopilot == mav.MAV_AUTOPILOT_PX4
+    assert hb.get_srcSystem() == 1 and hb.get_srcComponent() == 1
+    assert hb.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert (hb.custom_mode >> 16) & 0xFF == 4 and hb.custom_mode >> 24 == 3  # AUTO.LOITER
+
+
+def test_standard_streams_arrive(client):
+    for mtype in ["SYS_STATUS", "ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED",
+                  "GLOBAL_POSITION_INT", "HIGHRES_IMU", "EXTENDED_SYS_STATE", "ALTITUDE",
+                  "ODOMETRY", "SYSTEM_TIME", "TIMESYNC"]:
+        client.expect(mtype, timeout_s=10)
+    gp = client.expect("GLOBAL_POSITION_INT")
+    assert gp.lat == pytest.approx(47.397742e7, abs=10) and gp.relative_alt == 0
+    mark = len(client.msgs)
+    ack = client.command(mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    av = client.expect("AUTOPILOT_VERSION", since=mark)
+    assert av.capabilities & mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+
+
+def test_set_message_interval_changes_a_stream(client):
+    assert client.command(mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAVLINK_MSG_ID_ODOMETRY,
+                          20000).result == mav.MAV_RESULT_ACCEPTED
+    first = client.expect("ODOMETRY")
+    later = [client.expect("ODOMETRY") for _ in range(20)][-1]
+    rate = 20 / ((later.time_usec - first.time_usec) * 1e-6)  # in autopilot time
+    assert 40 < rate < 60
+
+
+def test_arm_disarm_and_unsupported_commands(client):
+    ack = client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    client.expect("HEARTBEAT", where=lambda m: m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mav.MAV_RESULT_ACCEPTED
+    client.expect("HEARTBEAT", where=lambda m: not m.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert client.command(mav.MAV_CMD_DO_SET_HOME, 1).result == mav.MAV_RESULT_UNSUPPORTED
+
+
+def test_offboard_refused_without_a_stream_then_accepted(client):
+    mark = len(client.msgs)
+    ack = client.command(mav.MAV_CMD_DO_SET_MODE, *OFFBOARD)
+    assert ack.result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    client.expect("STATUSTEXT", where=lambda m: "denied" in m.text, since=mark)
+    stream_setpoints(client, 0.6)
+    mark = len(client.msgs)
+    ack = client.command(mav.MAV_CMD_DO_SET_MODE, *OFFBOARD)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+    client.expect("HEARTBEAT", where=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
+    client.expect("STATUSTEXT", where=lambda m: "Offboard" in m.text, since=mark)
+
+
+def test_takeoff_and_land_commands(client):
+    assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
+    assert client.command(mav.MAV_CMD_NAV_TAKEOFF).result == mav.MAV_RESULT_ACCEPTED
+    client.expect("LOCAL_POSITION_NED", timeout_s=15, where=lambda m: m.z < -2.0)
+    client.expect("HEARTBEAT", timeout_s=10, where=lambda m: m.custom_mode >> 24 == 3)  # hold
+    assert client.command(mav.MAV_CMD_NAV_LAND).result == mav.MAV_RESULT_ACCEPTED
+    client.expect("EXTENDED_SYS_STATE", timeout_s=20,
+                  where=lambda m: m.landed_state == mav.MAV_LANDED_STATE_ON_GROUND)
+    client.expect("HEARTBEAT", timeout_s=15, where=lambda m: not m.base_mode & 128)  # auto-disarm
+
+
+def test_parameter_protocol(client):
+    mark = len(client.msgs)
+    client.conn.mav.param_request_list_send(1, 1)
+    first = client.expect("PARAM_VALUE", since=mark)
+    names = wait_for(lambda: {m.param_id for m in client.msgs if m.get_type() == "PARAM_VALUE"}
+                     if sum(m.get_type() == "PARAM_VALUE" for m in client.msgs) >= first.param_count
+                     else None, 5, "all parameters", poll=client.pump)
+    assert {"COM_OF_LOSS_T", "MC_ROLLRATE_P", "MC_PITCHRATE_I", "MC_YAWRATE_D", "SIH_T_MAX",
+            "MPC_THR_HOVER"} <= names
+    client.conn.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+    pv = client.expect("PARAM_VALUE", where=lambda m: m.param_id == "COM_OF_LOSS_T")
+    assert pv.param_value == pytest.approx(0.5)
+    client.conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 1.25, mav.MAV_PARAM_TYPE_REAL32)
+    pv = client.expect("PARAM_VALUE", where=lambda m: m.param_id == "COM_OF_LOSS_T")
+    assert pv.param_value == pytest.approx(1.25)
+    client.conn.mav.param_set_send(1, 1, b"SIH_T_MAX", 99.0, mav.MAV_PARAM_TYPE_REAL32)
+    pv = client.expect("PARAM_VALUE", where=lambda m: m.param_id == "SIH_T_MAX")
+    assert pv.param_value == pytest.approx(5.57e-6 * 1500 ** 2)  # read-only: unchanged
+
+
+def test_offboard_loss_fails_safe_to_hold_then_land(sitl_thread, port_base):
+    server = sitl_thread(speed=4.0)
+    client = Client(port_base)
+    try:
+        client.expect("HEARTBEAT")
+        stream_setpoints(client, 0.6, thrust=0.3)
+        assert client.command(mav.MAV_CMD_DO_SET_MODE, *OFFBOARD).result == 0
+        assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+        stream_setpoints(client, 0.3, thrust=0.3)
+        ap = server.autopilots[0]
+        last = ap.setpoint.time
+        mark = len(client.msgs)
+        text = client.expect("STATUSTEXT", timeout_s=5, where=lambda m: "Failsafe" in m.text, since=mark)
+        assert "offboard" in text.text.lower()
+        assert ap.mode in (Mode.HOLD, Mode.LAND) and ap.failsafe == "offboard"
+        hb = client.expect("HEARTBEAT", where=lambda m: m.custom_mode >> 24 in (3, 6))
+        assert hb is not None
+        # entered within the loss timeout (+ one control tick) of the last setpoint
+        assert ap._mode_since - last == pytest.approx(0.5, abs=0.011)
+        client.expect("STATUSTEXT", timeout_s=10, where=lambda m: "landing" in m.text)
+    finally:
+        client.close()
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_sitl_keeps_serving_after_garbage(client, port_base, seed):
+    rng = np.random.default_rng(seed)
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    valid = mav.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav.MAVLink(None, 1, 191))
+    for k in range(300):
+        kind = k % 3
+        if kind == 0:
+            data = rng.bytes(int(rng.integers(1, 300)))
+        elif kind == 1:
+            data = valid[: int(rng.integers(1, len(valid)))]  # truncated frame
+        else:
+            b = bytearray(valid)
+            b[int(rng.integers(0, len(b)))] ^= 0xFF  # mutated frame: bad CRC or header
+            data = bytes(b)
+        s.sendto(data, ("127.0.0.1", port_base + 40))
+    s.close()
+    ack = client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_companion_without_autopilot_exits_with_a_clear_message(port_base):
+    import subprocess
+    import sys
+    from conftest import MISSIONS  # noqa: F811
+    r = subprocess.run([sys.executable, "-m", "companion", "--mission",
+                        str(MISSIONS / "paper_circle.yaml"), "--vehicle", "Q1",
+                        "--mavlink", f"udpin:127.0.0.1:{port_base}", "--heartbeat-timeout", "1"],
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 3
+    assert "no autopilot heartbeat within 1 s" in r.stderr and "Traceback" not in r.stderr
+    assert os.linesep.join(r.stderr.splitlines()[-1:]).count("\n") == 0

@@ -1,0 +1,212 @@
+"""Whole stacks over real sockets: SITL + companion processes + Zenoh."""
+
+import json
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import MISSIONS
+from harness import free_port_base, wait_for
+from sitl.autopilot import Mode
+from sitl.series import read_series
+
+pytestmark = pytest.mark.slow
+
+
+def quadswarm(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def positions(csv):
+    s = read_series(csv)
+    return np.c_[s["p_o_n_m"], s["p_o_e_m"], s["p_o_d_m"]]
+
+
+def test_mavlink_circle_follows_the_inproc_run(tmp_path):
+    base = free_port_base()
+    r = quadswarm("run", MISSIONS / "paper_circle.yaml", "--out", tmp_path / "m", "--port-base", base)
+    assert r.returncode == 0, r.stderr[-2000:]
+    quadswarm("run", MISSIONS / "paper_circle.yaml", "--transport", "inproc", "--out", tmp_path / "i")
+    s = json.loads((tmp_path / "m" / "summary.json").read_text())
+    assert s["transport"] == "mavlink" and s["clock"] == "lockstep" and s["passed"]
+    assert s["links"]["Q1"]["sitl"]["rx_setpoints"] > 11000
+    assert s["links"]["Q1"]["companion"]["mavlink"]["rx_bad"] == 0
+    a, b = positions(tmp_path / "m" / "Q1.csv"), positions(tmp_path / "i" / "Q1.csv")
+    assert len(a) == len(b)
+    rms = np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1)))
+    assert rms < 0.3, rms
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[prefix + k] = v
+    return out
+
+
+def test_lockstep_runs_repeat_exactly(tmp_path):
+    d = yaml.safe_load((MISSIONS / "paper_static_obstacle.yaml").read_text())
+    d["simulation"]["duration_s"] = 12.0
+    d["success"] = {"goal_tolerance_m": None}
+    mission = tmp_path / "short.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    figures = []
+    for k in range(2):
+        r = quadswarm("run", mission, "--out", tmp_path / f"run{k}", "--port-base", free_port_base())
+        assert r.returncode == 0, r.stderr[-2000:]
+        s = json.loads((tmp_path / f"run{k}" / "summary.json").read_text())
+        figures.append(_flat({k: s[k] for k in ("vehicles", "pairs", "obstacles")}))
+    assert figures[0].keys() == figures[1].keys()
+    for key, value in figures[0].items():
+        assert value == pytest.approx(figures[1][key], abs=1e-9), key
+
+
+def test_reconfiguration_over_mavlink_and_zenoh(tmp_path):
+    base = free_port_base()
+    r = quadswarm("run", MISSIONS / "paper_reconfiguration.yaml", "--out", tmp_path / "m",
+                  "--port-base", base, timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    quadswarm("run", MISSIONS / "paper_reconfiguration.yaml", "--transport", "inproc", "--out",
+              tmp_path / "i")
+    m = json.loads((tmp_path / "m" / "summary.json").read_text())
+    i = json.loads((tmp_path / "i" / "summary.json").read_text())
+    assert m["passed"] and all(v["reached"] for v in m["vehicles"].values())
+    for pair, fig in m["pairs"].items():
+        assert abs(fig["min_distance_m"] - i["pairs"][pair]["min_distance_m"]) < 0.5, pair
+    for vid, link in m["links"].items():
+        assert link["companion"]["peers"]["dropped"] == {} and link["companion"]["peers"]["lockstep_timeouts"] == 0
+        assert set(link["companion"]["peers"]["seen"]) == {"Q1", "Q2", "Q3", "Q4"} - {vid}
+
+
+# -- a SITL in this process, companions as processes ----------------------------------
+
+def _two_vehicle_mission(tmp_path, swarm="t"):
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["vehicles"] = d["vehicles"][:2]
+    d["swarm"] = swarm
+    path = tmp_path / "two.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+class Stack:
+    def __init__(self, mission_path, n, speed=2.0):
+        from companion.mission import load_mission
+        from sitl.mavlink_server import SitlServer
+        self.base = free_port_base()
+        self.mission = load_mission(mission_path)
+        self.server = SitlServer(self.mission, speed=speed, offboard_port_base=self.base,
+                                 local_port_base=self.base + 40, log=lambda m: None)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self.server.run, kwargs={"stop": self.stop.is_set},
+                                       daemon=True)
+        self.thread.start()
+        self.procs, self.logs = [], []
+        for i, v in enumerate(self.mission.vehicles[:n]):
+            log = open(mission_path.parent / f"{v.id}.log", "w+")
+            cmd = [sys.executable, "-m", "companion", "--mission", str(mission_path), "--vehicle", v.id,
+                   "--mavlink", f"udpin:127.0.0.1:{self.base + i}",
+                   "--report", str(mission_path.parent / f"{v.id}.json"),
+                   "--zenoh-listen", f"tcp/127.0.0.1:{self.base + 20 + i}"]
+            if i:
+                cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{self.base + 20}"]
+            self.procs.append(subprocess.Popen(cmd, stdout=log, stderr=log))
+            self.logs.append(log)
+
+    def engaged(self, i):
+        ap = self.server.autopilots[i]
+        return ap.armed and ap.mode is Mode.OFFBOARD and ap.setpoint is not None and ap.setpoint.thrust > 0
+
+    def log_text(self, i):
+        self.logs[i].flush()
+        self.logs[i].seek(0)
+        return self.logs[i].read()
+
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.server.close()
+
+
+def test_killed_companion_triggers_the_offboard_failsafe(tmp_path):
+    stack = Stack(MISSIONS / "paper_circle.yaml", 1, speed=2.0)
+    try:
+        wait_for(lambda: stack.engaged(0), 30, "the companion to engage")
+        wait_for(lambda: stack.server.t > 8.0, 30, "a few seconds of flight")
+        stack.procs[0].send_signal(signal.SIGKILL)
+        ap = stack.server.autopilots[0]
+        wait_for(lambda: ap.failsafe == "offboard", 10, "the failsafe")
+        assert ap.mode is Mode.HOLD
+        loss = ap._mode_since - ap.setpoint.time
+        assert loss == pytest.approx(ap.params.offboard_loss_timeout_s, abs=0.011)
+        wait_for(lambda: ap.mode is Mode.LAND, 20, "the failsafe landing")
+    finally:
+        stack.close()
+
+
+def test_peer_crash_garbage_and_token_loss(tmp_path):
+    import zenoh
+    from companion.peers.zenoh_link import ZenohSettings, _config
+    path = _two_vehicle_mission(tmp_path)
+    stack = Stack(path, 2, speed=2.0)
+    try:
+        wait_for(lambda: stack.engaged(0) and stack.engaged(1), 60, "both companions to engage")
+        cfg = _config(ZenohSettings(connect=[f"tcp/127.0.0.1:{stack.base + 20}"]))
+        session = zenoh.open(cfg)
+        try:
+            pub = session.declare_publisher("quadswarm/t/vehicles/Q2/state")
+            rng = np.random.default_rng(0)
+            for _ in range(50):
+                pub.put(rng.bytes(int(rng.integers(0, 120))))
+            from companion.peers.codec import encode
+            pub.put(encode("Q9", 1, 0, [0, 0, 0], [0, 0, 0]))  # claims another id
+        finally:
+            session.close()
+        stack.procs[1].send_signal(signal.SIGKILL)
+        wait_for(lambda: "peer Q2: token lost" in stack.log_text(0), 15, "Q1 to notice Q2's token")
+        assert stack.engaged(0)  # Q1 keeps flying, avoiding Q2's last position
+        stack.procs[0].terminate()
+        stack.procs[0].wait(timeout=10)
+        report = json.loads((tmp_path / "Q1.json").read_text())
+        dropped = report["peers"]["dropped"]
+        assert sum(dropped.values()) >= 50 and dropped.get("id_mismatch") == 1
+    finally:
+        stack.close()
+
+
+def test_another_swarm_is_not_seen():
+    from companion.peers.table import PeerTable
+    from companion.peers.zenoh_link import ZenohPeers, ZenohSettings
+    base = free_port_base()
+    a = ZenohPeers("alpha", "A1", ZenohSettings(listen=[f"tcp/127.0.0.1:{base}"]), PeerTable("A1"))
+    b = ZenohPeers("beta", "B1", ZenohSettings(connect=[f"tcp/127.0.0.1:{base}"]), PeerTable("B1"))
+    c = ZenohPeers("alpha", "A2", ZenohSettings(connect=[f"tcp/127.0.0.1:{base}"]), PeerTable("A2"))
+    try:
+        def a_published():
+            a.publish(1000, [1, 2, 3], [0, 0, 0])
+            return "A1" in c.table.peers
+        c.wait(a_published, 0.0, 10)
+        assert "A1" in c.table.alive
+        b.wait(lambda: False, 0.0, 0.5)
+        assert not b.table.peers and not b.table.alive
+    finally:
+        for p in (a, b, c):
+            p.close()
