@@ -272,12 +272,15 @@ class Companion:
         p_o = displaced_point(m, s.position, R)
         others = self.mission.obstacles
         radius = None
+        others_v = np.zeros_like(others)
         if self.peers is not None and self.guidance.nsb is not None:
-            pos, rad, _ = self.peers.table.avoidance_set(s.time_s, self.guidance.nsb.d)
+            # stale peers keep a growing radius; the velocity-aware sphere adds to it, never less
+            pos, rad, _, vel = self.peers.table.avoidance_set(s.time_s, self.guidance.nsb.d)
             others = np.vstack([others, pos])
+            others_v = np.vstack([others_v, vel])
             radius = np.concatenate([np.full(len(self.mission.obstacles), self.guidance.nsb.d), rad])[None]
         ref = self.guidance.reference(t, p_o[None], others[None], 1.0 / self.control_rate,
-                                      radius=radius)
+                                      radius=radius, others_velocity=others_v[None])
         p_r, v_r, a_r = ref.position[0], ref.velocity[0], ref.acceleration[0]
         e1 = displaced_point(m, pc_h, R_h) - (p_r + h * v_r + 0.5 * h * h * a_r)
         e2 = displaced_point_velocity(m, R_h, vb_h, w_h) - (v_r + h * a_r)

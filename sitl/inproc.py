@@ -66,7 +66,8 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, on_tick=None) ->
             p_o = displaced_point(model, x[:, 0:3], R)
             v_o = displaced_point_velocity(model, R, v_b, w)
             others = np.broadcast_to(np.vstack([p_o, obstacles]), (n, n + len(obstacles), 3))
-            ref = guidance.reference(t, p_o, others, dt_c, not_self)
+            others_v = np.broadcast_to(np.vstack([v_o, np.zeros_like(obstacles)]), others.shape)
+            ref = guidance.reference(t, p_o, others, dt_c, not_self, others_velocity=others_v)
             p_r, v_r, a_r = ref.position, ref.velocity, ref.acceleration
             # The control law acts on the state and reference when the command takes effect.
             pc_h, R_h, vb_h, w_h = predict_state(model, x[:, 0:3], R, v_b, w, wrench, horizon)

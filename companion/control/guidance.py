@@ -9,6 +9,7 @@ in-process runner).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,10 +49,12 @@ class Guidance:
         refs = [v.reference(t) for v in self.vehicles]
         return tuple(np.array([r[k] for r in refs]) for k in range(3))
 
-    def reference(self, t: float, p_o, others, dt: float, valid=None, radius=None) -> Reference:
+    def reference(self, t: float, p_o, others, dt: float, valid=None, radius=None,
+                  others_velocity=None) -> Reference:
         """The references at time t. ``others`` (N, M, 3) are the positions of
-        the peers and obstacles each vehicle avoids; ``valid`` (N, M) masks rows;
-        ``radius`` (N, M) overrides the sphere radius per row."""
+        the peers and obstacles each vehicle avoids, ``others_velocity`` their
+        velocities (for the velocity-aware sphere; NaN/absent = at rest);
+        ``valid`` (N, M) masks rows; ``radius`` (N, M) overrides the radius per row."""
         p_d, p_d_dot, p_d_ddot = self.desired(t)
         n = len(self.vehicles)
         if self.nsb is None:
@@ -59,7 +62,8 @@ class Guidance:
         if self._generator is None:  # CLIK starts where the vehicles are
             self._generator = ReferenceGenerator(np.array(p_o, float), tau=self.filter_tau,
                                                  accel_max=self.accel_max)
-        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb, valid, radius)
+        out = nsb_velocity(self._generator.position, p_d, p_d_dot, others, self.nsb, valid, radius,
+                           self._generator.velocity, others_velocity)
         p_r, v_r, a_r = self._generator.step(out.velocity, dt)
         return Reference(p_r, v_r, a_r, out.active)
 
@@ -82,11 +86,17 @@ def nsb_params(mission) -> NsbParams | None:
     if n is None:
         return None
     return NsbParams(d=n.d_m, lambda1=n.lambda1, lambda2=np.array(n.lambda2, float),
-                     s_max1=n.s_max1_m_s, s_max2=n.s_max2_m_s, saturated=n.mode == "saturated")
+                     s_max1=n.s_max1_m_s, s_max2=n.s_max2_m_s, saturated=n.mode == "saturated",
+                     circulation=n.circulation_m_s)
 
 
 def make_guidance(mission, vehicles) -> Guidance:
     n = mission.spec.nsb
     if n is None:
         return Guidance(vehicles, None)
-    return Guidance(vehicles, nsb_params(mission), n.reference_filter_tau_s, n.reference_accel_max_m_s2)
+    params = nsb_params(mission)
+    specs = {v.id: v for v in mission.spec.vehicles}
+    k_v = np.array([n.velocity_sphere_k_s if specs[v.id].velocity_sphere_k_s is None
+                    else specs[v.id].velocity_sphere_k_s for v in vehicles], float)
+    params = dataclasses.replace(params, k_v=k_v)
+    return Guidance(vehicles, params, n.reference_filter_tau_s, n.reference_accel_max_m_s2)

@@ -29,6 +29,8 @@ class NsbParams:
     s_max1: float  # m/s
     s_max2: float  # m/s
     saturated: bool = True  # eq (35); False gives the regular eq (34)
+    circulation: float = 0.0  # m/s of sideways (keep-right) motion in the null space; 0: the paper
+    k_v: float | np.ndarray = 0.0  # s, velocity-aware sphere (per vehicle allowed); 0: the paper
 
 
 @dataclass(frozen=True)
@@ -53,14 +55,16 @@ def avoidance_task(p, others, d: float):
     return diff[order] / dist[order, None], dist[order]
 
 
-def combine(p1_dot, J1, p2_dot, params: NsbParams):
-    """Eq (35) (saturated) or eq (34) (regular) for one vehicle; J1 is (k, 3)."""
+def combine(p1_dot, J1, p2_dot, params: NsbParams, extra=0.0):
+    """Eq (35) (saturated) or eq (34) (regular) for one vehicle; J1 is (k, 3).
+
+    ``extra`` joins the lower task inside the null space (circulation)."""
     if J1.shape[0] == 0:
         return clip_components(p2_dot, params.s_max2) if params.saturated else p2_dot
     null = np.eye(3) - np.linalg.pinv(J1) @ J1
     if params.saturated:
-        return clip_components(p1_dot, params.s_max1) + null @ clip_components(p2_dot, params.s_max2)
-    return p1_dot + null @ p2_dot
+        return clip_components(p1_dot, params.s_max1) + null @ (clip_components(p2_dot, params.s_max2) + extra)
+    return p1_dot + null @ (p2_dot + extra)
 
 
 def avoidance_velocity(r_hat, dist, params: NsbParams, radius=None):
@@ -73,14 +77,22 @@ def avoidance_velocity(r_hat, dist, params: NsbParams, radius=None):
     return np.linalg.pinv(r_hat) @ (params.lambda1 * (d - dist))
 
 
-def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None, radius=None) -> NsbOutput:
+def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None, radius=None,
+                 velocity=None, others_velocity=None) -> NsbOutput:
     """The supervisor's reference velocity at the (reference) positions p.
 
     Batched: p, p_d, p_d_dot (N, 3); others (N, M, 3), rows that are not
     finite or masked out by ``valid`` (N, M) are ignored. ``radius`` (N, M)
-    gives each row its own sphere radius instead of d. The common cases (no
-    or one active row) are vectorised; two or more rows take the general
-    pseudo-inverse per vehicle.
+    gives each row its own sphere radius instead of d.
+
+    Velocity-aware sphere (``params.k_v`` > 0, Schlanbusch and Oland 2013,
+    the paper's future work): each row's radius grows to
+    d_eff = d + k_v max(0, -r_hat . (v_i - v_j)), with v_i = ``velocity`` (N, 3)
+    and v_j = ``others_velocity`` (N, M, 3) (zero for obstacles): a closing
+    vehicle is avoided earlier, a parallel or receding one is not.
+
+    The common cases (no or one active row) are vectorised; two or more rows
+    take the general pseudo-inverse per vehicle.
     """
     p = np.asarray(p, float)
     others = np.asarray(others, float)
@@ -91,12 +103,24 @@ def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None, radius=
     dist_u = np.where(usable, dist, np.inf)
     nearest = dist_u.min(axis=1) if dist.shape[1] else np.full(len(p), np.inf)
     rad = np.full(dist.shape, params.d) if radius is None else np.broadcast_to(radius, dist.shape)
+    k_v = np.broadcast_to(np.asarray(params.k_v, float), (len(p),))
+    if velocity is not None and np.any(k_v > 0):
+        rel = np.asarray(velocity, float)[:, None, :] - (0.0 if others_velocity is None
+                                                          else np.nan_to_num(np.asarray(others_velocity, float)))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            closing = -np.einsum("nmi,nmi->nm", np.nan_to_num(diff), rel) / dist_u
+        rad = rad + k_v[:, None] * np.maximum(0.0, np.nan_to_num(closing))
     inside = (dist_u < rad) & (dist_u > 1e-9)
     count = inside.sum(axis=1)
 
     p2 = np.asarray(p_d_dot, float) + params.lambda2 * (np.asarray(p_d, float) - p)
     s2 = clip_components(p2, params.s_max2) if params.saturated else p2
     out = s2.copy()
+    if params.circulation > 0:
+        aware = (dist_u < 2.0 * rad) & (dist_u > 1e-9)
+        circ = _circulation(diff, dist_u, 2.0 * rad, aware, params)
+    else:
+        circ = np.zeros_like(p)
     one = np.flatnonzero(count == 1)
     if one.size:
         j = inside[one].argmax(axis=1)
@@ -104,14 +128,33 @@ def nsb_velocity(p, p_d, p_d_dot, others, params: NsbParams, valid=None, radius=
         p1 = r * (params.lambda1 * (rad[one, j] - dist_u[one, j]))[:, None]
         if params.saturated:
             p1 = clip_components(p1, params.s_max1)
-        out[one] = p1 + s2[one] - r * np.einsum("ni,ni->n", r, s2[one])[:, None]
+        lower = s2[one] + circ[one]
+        out[one] = p1 + lower - r * np.einsum("ni,ni->n", r, lower)[:, None]
     for i in np.flatnonzero(count > 1):
         rows = np.flatnonzero(inside[i])
         rows = rows[np.argsort(dist_u[i, rows], kind="stable")]
         r_hat = diff[i, rows] / dist_u[i, rows][:, None]
         out[i] = combine(avoidance_velocity(r_hat, dist_u[i, rows], params, rad[i, rows]), r_hat,
-                         p2[i], params)
+                         p2[i], params, circ[i])
     return NsbOutput(out, count, nearest)
+
+
+def _circulation(diff, dist, rad, inside, params: NsbParams):
+    """Keep-right velocity, an extension that breaks symmetric deadlocks.
+
+    For every peer/obstacle within 2 d (the circulation starts before the
+    avoidance does), the horizontal unit vector r_hat x e_z (to the right of a
+    vehicle closing on it), weighted by how deep inside 2 d it is, times
+    ``params.circulation``. It is added to the lower task, so the null-space
+    projection keeps it from touching the avoidance task.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(inside[..., None], diff / dist[..., None], 0.0)
+        side = np.stack([r[..., 1], -r[..., 0], np.zeros_like(r[..., 0])], axis=-1)
+        norm = np.linalg.norm(side, axis=-1, keepdims=True)
+        side = np.where(norm > 1e-9, side / np.where(norm > 1e-9, norm, 1.0), 0.0)
+        weight = np.where(inside, (rad - dist) / rad, 0.0)
+    return params.circulation * np.einsum("nm,nmi->ni", weight, side)
 
 
 @dataclass

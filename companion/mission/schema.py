@@ -87,6 +87,11 @@ class NsbSpec(_Strict):
     s_max2_m_s: PositiveFloat = 2.0
     # Time constant of the filter that turns the NSB velocity into a smooth
     # (p_r, p_r_dot, p_r_ddot) for the controller.
+    # Extension (0 = the paper): keep-right speed inside the null space, which
+    # breaks the deadlock of symmetric crossings (control/nsb.py, _circulation).
+    circulation_m_s: NonNegFloat = 0.0
+    # Velocity-aware sphere: d_eff = d + k_v max(0, closing speed); 0 = the paper.
+    velocity_sphere_k_s: NonNegFloat = 0.0
     reference_filter_tau_s: PositiveFloat = 0.1
     reference_accel_max_m_s2: PositiveFloat = 5.0
 
@@ -106,6 +111,7 @@ class VehicleSpec(_Strict):
     start: Vec3  # centre of mass at rest, level (file frame)
     start_heading_deg: FiniteFloat = 0.0
     goal: Vec3 | None = None  # target of the controlled point p_o (file frame)
+    velocity_sphere_k_s: NonNegFloat | None = None  # overrides nsb.velocity_sphere_k_s
     trajectory: CircleTrajectory | None = None
 
     @field_validator("start", "goal")

@@ -73,8 +73,8 @@ class PeerTable:
         return state
 
     def avoidance_set(self, now: float, d: float):
-        """(positions (k, 3), radii (k,), ids) of the peers to avoid now."""
-        pos, rad, ids = [], [], []
+        """(positions (k, 3), radii (k,), ids, velocities (k, 3)) of the peers to avoid now."""
+        pos, rad, ids, vel = [], [], [], []
         for pid, rec in sorted(self.peers.items()):
             age = now - rec.received_at
             if age > self.lost_after_s:  # lost for good
@@ -83,7 +83,9 @@ class PeerTable:
             pos.append(rec.state.position)
             rad.append(d + grow)
             ids.append(pid)
-        return np.array(pos, float).reshape(-1, 3), np.array(rad, float), ids
+            vel.append(rec.state.velocity)
+        return (np.array(pos, float).reshape(-1, 3), np.array(rad, float), ids,
+                np.array(vel, float).reshape(-1, 3))
 
     def status(self, peer_id: str, now: float) -> str:
         rec = self.peers.get(peer_id)

@@ -54,3 +54,18 @@ def test_static_obstacle_saturated_vs_regular_fig_7():
     assert sat["passed"] and reg["passed"], (sat["failures"], reg["failures"])
     assert sat["obstacles"]["O1"]["min_distance_m"] >= 9.3
     assert reg["obstacles"]["O1"]["min_distance_m"] <= 5.0
+
+
+def test_velocity_aware_sphere_fixes_the_regular_nsb():
+    _, _, s = _run("paper_static_obstacle_regular_velsphere")
+    assert s["passed"], s["failures"]
+    assert s["obstacles"]["O1"]["min_distance_m"] >= 9.0  # the paper's regular NSB: 3.5 m
+
+
+@pytest.mark.parametrize("name,fraction", [("swarm16_crossing", 0.6), ("swarm16_crossing_velsphere", 0.9)])
+def test_sixteen_vehicle_antipodal_swap(name, fraction):
+    mission, _, s = _run(name)
+    assert s["passed"], s["failures"]
+    assert all(v["final_error_m"] < 0.5 for v in s["vehicles"].values())
+    d = mission.spec.nsb.d_m
+    assert min(p["min_distance_m"] for p in s["pairs"].values()) >= fraction * d

@@ -100,3 +100,35 @@ def test_reference_generator_is_consistent_and_limited():
     # continuous acceleration: jerk <= (v_cmd - v) / tau^2 + 2 a / tau, never a step
     jerk_bound = np.hypot(4.0, 2.0) / tau ** 2 + 2 * a_max / tau
     assert np.linalg.norm(np.diff(accs, axis=0), axis=1).max() <= jerk_bound * dt + 1e-12
+
+
+def _vel(p, goal, others, v_own, v_others, k_v):
+    params = NsbParams(d=10.0, lambda1=1.0, lambda2=np.full(3, 0.2), s_max1=2.0, s_max2=2.0, k_v=k_v)
+    out = nsb_velocity(np.atleast_2d(p), np.atleast_2d(goal), np.zeros((1, 3)),
+                       np.asarray(others, float)[None], params,
+                       velocity=np.atleast_2d(v_own), others_velocity=np.asarray(v_others, float)[None])
+    return out.velocity[0], int(out.active[0])
+
+
+def test_velocity_sphere_with_zero_gain_is_the_plain_method(rng):
+    for _ in range(50):
+        p, goal = rng.normal(size=3) * 5, rng.normal(size=3) * 50
+        others = p + rng.normal(size=(3, 3)) * 6
+        plain, a = _one(p, goal, others)
+        v, b = _vel(p, goal, others, rng.normal(size=3), rng.normal(size=(3, 3)), 0.0)
+        assert a == b and np.array_equal(v, plain)
+
+
+def test_head_on_activates_earlier_than_a_parallel_pass():
+    p, goal = np.zeros(3), np.array([100.0, 0, 0])
+    other = [[14.0, 0.0, 0.0]]  # 14 m ahead: outside d = 10
+    _, head_on = _vel(p, goal, other, [2.0, 0, 0], [[-2.0, 0, 0]], 2.0)  # closing at 4 m/s
+    _, parallel = _vel(p, goal, [[0.0, 14.0, 0.0]], [2.0, 0, 0], [[2.0, 0, 0]], 2.0)
+    assert head_on == 1 and parallel == 0
+
+
+def test_receding_peer_never_activates():
+    p = np.zeros(3)
+    for dist in (10.5, 12.0, 20.0):
+        _, active = _vel(p, [100.0, 0, 0], [[-dist, 0, 0]], [2.0, 0, 0], [[-3.0, 0, 0]], 4.0)
+        assert active == 0

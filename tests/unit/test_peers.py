@@ -42,14 +42,14 @@ def test_stale_peer_is_avoided_with_a_growing_margin_then_dropped():
     t = PeerTable("Q1", stale_after_s=0.5, lost_after_s=3.0, speed_bound=3.5)
     t.on_token("Q2", True)
     t.on_payload("Q2", encode("Q2", 1, 10_000_000, [5, 0, 0], [0, 0, 0]), 10.0)
-    pos, rad, ids = t.avoidance_set(10.2, d=10.0)
+    pos, rad, ids, _ = t.avoidance_set(10.2, d=10.0)
     assert ids == ["Q2"] and np.allclose(pos, [[5, 0, 0]]) and rad[0] == 10.0
     assert t.status("Q2", 10.2) == "fresh"
-    _, rad, _ = t.avoidance_set(11.5, d=10.0)
+    _, rad, _, _ = t.avoidance_set(11.5, d=10.0)
     assert rad[0] == pytest.approx(10.0 + 3.5 * 1.0) and t.status("Q2", 11.5) == "stale"
     t.on_token("Q2", False)  # the process went away: still avoided until the timeout
     assert ("token lost", "Q2") in t.events
-    _, rad2, ids = t.avoidance_set(12.0, d=10.0)
+    _, rad2, ids, _ = t.avoidance_set(12.0, d=10.0)
     assert ids == ["Q2"] and rad2[0] > rad[0]
-    pos, rad, ids = t.avoidance_set(13.5, d=10.0)
+    pos, rad, ids, _ = t.avoidance_set(13.5, d=10.0)
     assert ids == [] and t.status("Q2", 13.5) == "lost"
