@@ -30,7 +30,8 @@ class RunError(RuntimeError):
     """A child failed or the vehicles never engaged: the run cannot go on."""
 
 
-def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int):
+def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int,
+           log_dir=None):
     spec = mission.spec
     vid = mission.vehicles[index].id
     cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
@@ -44,14 +45,21 @@ def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report,
         cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{zenoh_base + index}"]
         if index > 0:
             cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{zenoh_base}"]
-    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
+    out = None
+    if log_dir is not None:  # one log per companion in the run directory
+        out = open(log_dir / f"companion_{vid}.log", "w", encoding="utf-8")
+    try:
+        return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+    finally:
+        if out is not None:
+            out.close()
 
 
 def _check_children(procs, ids) -> None:
     for vid, p in zip(ids, procs):
         code = p.poll()
         if code is not None:
-            raise RunError(f"companion {vid} exited with code {code}")
+            raise RunError(f"companion {vid} exited with code {code} (see its log, companion_{vid}.log)")
 
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
@@ -76,7 +84,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + 20
-        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base)
+        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir)
                  for i in range(len(ids))]
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
