@@ -64,6 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="output directory; default: a new runs/<mission>-<UTC time>/. "
                           "An existing non-empty DIR is refused unless --overwrite")
     run.add_argument("--overwrite", action="store_true", help="allow writing into an existing non-empty DIR")
+    run.add_argument("--plot", action="store_true", help="also write the figures (see quadswarm plot)")
     out = run.add_mutually_exclusive_group()
     out.add_argument("--quiet", action="store_true", help="print nothing but errors")
     out.add_argument("--json", action="store_true", help="print only summary.json to stdout")
@@ -93,6 +94,17 @@ def build_parser() -> argparse.ArgumentParser:
                                       "bundled SITL, PX4 and ArduPilot.")
     companion_arguments(comp)
 
+    plot = sub.add_parser("plot", help="write the paper-style figures of a run directory",
+                          description="Write PNGs into DIR: fig3_errors.png (position and velocity "
+                                      "errors), fig4_attitude.png (attitude, body rates), "
+                                      "fig5_paths_enu.png (3-D paths, ENU), fig6_pair_distances.png "
+                                      "(pair distances with d), fig7_obstacle_distance.png (obstacle "
+                                      "distance; with --compare, a second run as a second panel, e.g. "
+                                      "saturated against regular NSB).")
+    plot.add_argument("run_dir", type=Path, metavar="DIR")
+    plot.add_argument("--compare", type=Path, default=None, metavar="DIR2",
+                      help="a second run (e.g. the regular-NSB one) for fig7")
+
     val = sub.add_parser("validate", help="check mission files and exit 0 if all are valid",
                          description="Validate mission files against the schema "
                                      "(companion/mission/schema.py); one line per bad file.")
@@ -110,6 +122,8 @@ def main(argv=None) -> int:
             return run_companion_cli(args)
         if args.command == "sitl":
             return _sitl(args)
+        if args.command == "plot":
+            return _plot(args.run_dir, args.compare)
         return _run(args)
     except BrokenPipeError:
         return EXIT_FAILED
@@ -206,7 +220,24 @@ def _run(args) -> int:
         print(json.dumps(summary, indent=2))
     elif not args.quiet:
         _print_summary(summary, out)
+    if args.plot:
+        _plot(out, None, quiet)
     return EXIT_PASSED if summary["passed"] else EXIT_FAILED
+
+
+def _plot(run_dir: Path, compare: Path | None, quiet: bool = False) -> int:
+    for d in [run_dir] + ([compare] if compare else []):
+        if not (d / "mission.yaml").is_file():
+            return _bad(f"{d}: not a run directory (no mission.yaml); expected the --out of quadswarm run")
+    try:
+        from sitl.plots import make_figures
+    except ImportError as exc:
+        return _bad(f"quadswarm plot: needs matplotlib ({exc.name}); pip install 'quadswarm[plot]'")
+    paths = make_figures(run_dir, compare)
+    if not quiet:
+        for p in paths:
+            print(f"  wrote {p}", file=sys.stderr)
+    return EXIT_PASSED
 
 
 @contextlib.contextmanager

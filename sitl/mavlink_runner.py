@@ -69,7 +69,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     off = spec.sitl.offboard_port_base if port_base is None else port_base
     loc = spec.sitl.local_port_base if port_base is None else port_base + 40
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
-                        local_port_base=loc, log=log)
+                        local_port_base=loc, log=log, tlog_dir=report_dir)
     ids = mission.vehicle_ids
     procs = []
     model = controller_model(mission)

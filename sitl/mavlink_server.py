@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 import select
 import socket
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -81,6 +82,7 @@ class Endpoint:
     counters: LinkCounters = field(default_factory=LinkCounters)
     companion_seen_wall: float | None = None
     answered_ms: int = -1  # time_boot_ms of the latest setpoint
+    tlog: object = None  # open binary file, or None
 
 
 class SitlServer:
@@ -88,7 +90,7 @@ class SitlServer:
 
     def __init__(self, mission, speed: float = 1.0, lockstep: bool = False,
                  offboard_port_base: int | None = None, local_port_base: int | None = None,
-                 log=None):
+                 log=None, tlog_dir=None):
         self.mission = mission
         sim, spec = mission.spec.simulation, mission.spec.sitl
         self.speed = float(speed)
@@ -128,6 +130,9 @@ class SitlServer:
             self.endpoints.append(Endpoint(i, i + 1, sock, (spec.bind_address, base_off + i),
                                            new_codec(i + 1, MAV_COMP_ID_AUTOPILOT1)))
         self.params = _param_table(self)
+        if tlog_dir is not None:  # telemetry logs as pymavlink writes them: >Q usec + raw frame
+            for ep, v in zip(self.endpoints, mission.vehicles):
+                ep.tlog = open(f"{tlog_dir}/{v.id}.tlog", "wb")
         self.on_tick = None  # optional callback(server) after each tick (recording)
 
     # -- time ---------------------------------------------------------------
@@ -142,6 +147,12 @@ class SitlServer:
     def close(self) -> None:
         for ep in self.endpoints:
             ep.sock.close()
+            if ep.tlog is not None:
+                ep.tlog.close()
+                ep.tlog = None
+
+    def _tlog(self, ep, frame: bytes) -> None:
+        ep.tlog.write(struct.pack(">Q", int((self.boot_wall + self.t) * 1e6)) + frame)
 
     # -- main loop ----------------------------------------------------------
     def run(self, duration_s: float | None = None, stop=None) -> None:
@@ -305,12 +316,18 @@ class SitlServer:
                     and not isinstance(m, mavlink.MAVLink_unknown)]
             if good:  # only a sender of valid MAVLink becomes the peer we answer
                 ep.peer = addr
+                if ep.tlog is not None:
+                    for m in good:
+                        self._tlog(ep, bytes(m.get_msgbuf()))
             for msg in msgs:
                 self._handle(ep, msg)
 
     def _send(self, ep: Endpoint, msg) -> None:
+        frame = msg.pack(ep.mav)
+        if ep.tlog is not None:
+            self._tlog(ep, frame)
         try:
-            ep.sock.sendto(msg.pack(ep.mav), ep.peer)
+            ep.sock.sendto(frame, ep.peer)
             ep.counters.tx_messages += 1
         except OSError:
             pass

@@ -126,6 +126,7 @@ def make_figures(run_dir, compare_dir=None) -> list[Path]:
         dm = (m.get("nsb") or {}).get("d_m")
         if dm:
             ax.axhline(dm, color="k", ls="--", lw=1, label=f"d = {dm:g} m")
+            ax.set_ylim(0, 8 * dm)  # the pass, not the whole flight
         mode = (m.get("nsb") or {}).get("mode", "no NSB")
         ax.set_title(f"{m['name']}: {mode} NSB (Fig. 7)" if obstacles else f"{m['name']}: no obstacles")
         ax.set_xlabel("time [s]")

@@ -42,6 +42,21 @@ def test_mavlink_circle_follows_the_inproc_run(tmp_path):
     assert len(a) == len(b)
     rms = np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1)))
     assert rms < 0.3, rms
+    # the .tlog is pymavlink's format and holds the setpoint stream at the control rate
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tmp_path / "m" / "Q1.tlog"))
+    stamps = []
+    while (msg := log.recv_match(type="SET_ATTITUDE_TARGET")) is not None:
+        stamps.append(msg._timestamp)
+    assert len(stamps) > 12000
+    assert 1 / np.median(np.diff(stamps)) == pytest.approx(100.0, rel=0.01)
+    # the figures, as documented
+    from sitl.plots import FIGURES
+    r = quadswarm("plot", tmp_path / "m")
+    assert r.returncode == 0, r.stderr
+    for name in FIGURES:
+        png = tmp_path / "m" / name
+        assert png.stat().st_size > 10000 and png.read_bytes()[:4] == b"\x89PNG"
 
 
 def _flat(d, prefix=""):
@@ -210,3 +225,29 @@ def test_another_swarm_is_not_seen():
     finally:
         for p in (a, b, c):
             p.close()
+
+
+def test_sigint_stops_a_mavlink_mission_cleanly(tmp_path):
+    import socket
+    base = free_port_base()
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "run", str(MISSIONS / "paper_reconfiguration.yaml"),
+                             "--out", str(out), "--port-base", str(base), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        csv = out / "Q1.csv"
+        wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 60, 90, "logged rows")
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=5)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    s = json.loads((out / "summary.json").read_text())
+    assert s["interrupted"] is True and s["sim_time_s"] > 0
+    left = subprocess.run(["pgrep", "-f", str(out / "mission.yaml")], capture_output=True, text=True)
+    assert left.stdout.strip() == "", "companion processes left behind"
+    for port in (base + 40, base + 41):  # the SITL's ports are free again
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", port))
+        sock.close()
