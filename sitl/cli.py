@@ -196,17 +196,20 @@ def _run(args) -> int:
               f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
               file=sys.stderr)
     extra = {}
-    with _sigterm_as_interrupt():
+    from sitl.progress import RunProgress
+    progress = RunProgress(mission, enabled=not quiet)
+    with _sigterm_as_interrupt(), contextlib.closing(progress):
         if args.transport == "inproc":
             from sitl.inproc import run_inproc
-            result = run_inproc(mission, recorder)
+            result = run_inproc(mission, recorder, progress)
         else:
             from sitl.mavlink_runner import RunError, run_mavlink
             lockstep = args.speed is None
             try:
                 result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
                                                lockstep=lockstep, speed=args.speed or 1.0,
-                                               port_base=args.port_base, report_dir=out)
+                                               port_base=args.port_base, report_dir=out,
+                                               progress=progress)
             except (RunError, OSError) as exc:
                 print(f"quadswarm run: {exc}", file=sys.stderr)
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,

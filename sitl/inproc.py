@@ -29,8 +29,8 @@ class RunResult:
     interrupted: bool = False
 
 
-def run_inproc(mission, recorder: SeriesRecorder | None = None, on_tick=None) -> RunResult:
-    """Run the mission; ``recorder`` streams logged rows, ``on_tick(t)`` may raise to stop."""
+def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -> RunResult:
+    """Run the mission; ``recorder`` streams logged rows, ``progress`` (RunProgress) shows it."""
     sim = mission.spec.simulation
     af = mission.airframe
     n = len(mission.vehicles)
@@ -83,8 +83,8 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, on_tick=None) ->
             recorded = k
             if recorder is not None and k % log_every == 0:
                 recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS})
-            if on_tick is not None:
-                on_tick(t)
+            if progress is not None:
+                progress.update(t, p_o, rec["p_d"][k])
             if k == ticks:
                 break
             x = dyn.advance(x, rotors, substeps)

@@ -63,7 +63,8 @@ def _check_children(procs, ids) -> None:
 
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
-                port_base: int | None = None, log=None, report_dir=None) -> tuple[RunResult, dict]:
+                port_base: int | None = None, log=None, report_dir=None,
+                progress=None) -> tuple[RunResult, dict]:
     log = log or (lambda m: print(m, file=sys.stderr))
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
@@ -72,6 +73,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                         local_port_base=loc, log=log, tlog_dir=report_dir)
     ids = mission.vehicle_ids
     procs = []
+    if progress is not None:
+        server.on_event = lambda i, text: progress.event(server.t, f"{ids[i]}: {text}")
     model = controller_model(mission)
     sim = spec.simulation
     ticks = int(round(sim.duration_s * sim.control_rate_hz))
@@ -109,6 +112,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 server.step()
                 _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
             recorded = k
+            if progress is not None:
+                progress.update(k / sim.control_rate_hz, rec["p_o"][k], rec["p_d"][k])
             if recorder is not None and k % log_every == 0:
                 recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS}
                                 | {"t": k / sim.control_rate_hz})

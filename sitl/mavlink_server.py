@@ -134,6 +134,7 @@ class SitlServer:
             for ep, v in zip(self.endpoints, mission.vehicles):
                 ep.tlog = open(f"{tlog_dir}/{v.id}.tlog", "wb")
         self.on_tick = None  # optional callback(server) after each tick (recording)
+        self.on_event = None  # optional callback(vehicle index, text) for each STATUSTEXT
 
     # -- time ---------------------------------------------------------------
     @property
@@ -486,6 +487,8 @@ class SitlServer:
         ep = self.endpoints[i]
         for severity, text in self.autopilots[i].take_messages():
             self._send(ep, mavlink.MAVLink_statustext_message(severity, text.encode(), 0, 0))
+            if self.on_event is not None:
+                self.on_event(i, text)
 
     def counters(self) -> dict:
         return {self.mission.vehicles[ep.index].id: vars(ep.counters).copy() for ep in self.endpoints}
