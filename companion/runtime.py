@@ -300,6 +300,15 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
     except LinkError as exc:
         print(f"companion {vehicle_id}: {exc}", file=sys.stderr)
         return EXIT_LINK
+    key_file = mission.spec.sitl.signing_key_file
+    if key_file is not None:
+        from companion.link.signing import SigningKeyError, enable_signing, load_key
+        try:
+            enable_signing(link.conn.mav, load_key(key_file), link_id=mission.vehicle(vehicle_id).index)
+        except SigningKeyError as exc:
+            print(f"companion {vehicle_id}: {exc}", file=sys.stderr)
+            link.close()
+            return EXIT_BAD_INPUT
     peers = None
     if zenoh_settings is not None and len(mission.vehicles) > 1:
         from companion.peers.table import PeerTable

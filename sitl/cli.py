@@ -263,10 +263,18 @@ def _sitl(args) -> int:
         mission = load_mission(args.mission)
     except MissionError as exc:
         return _bad(str(exc))
+    key = None
+    if mission.spec.sitl.signing_key_file is not None:
+        from companion.link.signing import SigningKeyError, load_key
+        try:
+            key = load_key(mission.spec.sitl.signing_key_file)
+        except SigningKeyError as exc:
+            return _bad(str(exc))
     try:
         server = SitlServer(mission, speed=args.speed, lockstep=args.lockstep,
                             offboard_port_base=args.port_base,
-                            local_port_base=None if args.port_base is None else args.port_base + 40)
+                            local_port_base=None if args.port_base is None else args.port_base + 40,
+                            signing_key=key)
     except OSError as exc:
         return _bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")
     for ep, v in zip(server.endpoints, mission.vehicles):

@@ -69,8 +69,15 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
     loc = spec.sitl.local_port_base if port_base is None else port_base + 40
+    key = None
+    if spec.sitl.signing_key_file is not None:
+        from companion.link.signing import SigningKeyError, load_key
+        try:
+            key = load_key(spec.sitl.signing_key_file)
+        except SigningKeyError as exc:
+            raise RunError(str(exc)) from None
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
-                        local_port_base=loc, log=log, tlog_dir=report_dir)
+                        local_port_base=loc, log=log, tlog_dir=report_dir, signing_key=key)
     ids = mission.vehicle_ids
     procs = []
     if progress is not None:

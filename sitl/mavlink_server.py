@@ -28,6 +28,7 @@ from companion.control.saturated import (control, displaced_point, displaced_poi
                                          yaw_torque)
 from companion.frames import GRAVITY, euler_from_rotation, quat_to_rotation
 from companion.link.mavlink_codec import mavlink, new_codec
+from companion.link.signing import enable_signing
 from sitl.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
                             Params, Setpoint)
 from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
@@ -90,7 +91,7 @@ class SitlServer:
 
     def __init__(self, mission, speed: float = 1.0, lockstep: bool = False,
                  offboard_port_base: int | None = None, local_port_base: int | None = None,
-                 log=None, tlog_dir=None):
+                 log=None, tlog_dir=None, signing_key: bytes | None = None):
         self.mission = mission
         sim, spec = mission.spec.simulation, mission.spec.sitl
         self.speed = float(speed)
@@ -130,6 +131,10 @@ class SitlServer:
             self.endpoints.append(Endpoint(i, i + 1, sock, (spec.bind_address, base_off + i),
                                            new_codec(i + 1, MAV_COMP_ID_AUTOPILOT1)))
         self.params = _param_table(self)
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            for ep in self.endpoints:
+                enable_signing(ep.mav, signing_key, link_id=ep.index)
         if tlog_dir is not None:  # telemetry logs as pymavlink writes them: >Q usec + raw frame
             for ep, v in zip(self.endpoints, mission.vehicles):
                 ep.tlog = open(f"{tlog_dir}/{v.id}.tlog", "wb")
@@ -491,7 +496,13 @@ class SitlServer:
                 self.on_event(i, text)
 
     def counters(self) -> dict:
-        return {self.mission.vehicles[ep.index].id: vars(ep.counters).copy() for ep in self.endpoints}
+        out = {}
+        for ep in self.endpoints:
+            c = vars(ep.counters).copy()
+            if self.signing:  # frames dropped for a missing, wrong or replayed signature
+                c["rx_signature_rejected"] = ep.mav.signing.reject_count
+            out[self.mission.vehicles[ep.index].id] = c
+        return out
 
 
 def _reset_parser(mav) -> None:

@@ -141,8 +141,9 @@ def _cross_checks(spec: MissionSpec, source: str) -> None:
                                    f"unknown vehicle {vid!r}, expected one of {sorted(known)}")
 
 
-def parse_mission(data, source: str = "mission") -> Mission:
-    """Validate an already-parsed mission document (a dict)."""
+def parse_mission(data, source: str = "mission", base_dir=None) -> Mission:
+    """Validate an already-parsed mission document (a dict); relative file
+    paths in it are taken relative to ``base_dir``."""
     if not isinstance(data, dict):
         raise MissionError(f"{source}: (top level): expected a mapping of mission fields, "
                            f"got {type(data).__name__}")
@@ -151,6 +152,10 @@ def parse_mission(data, source: str = "mission") -> Mission:
     except ValidationError as exc:
         raise MissionError(_format_validation(source, exc)) from None
     _cross_checks(spec, source)
+    key = spec.sitl.signing_key_file
+    if key is not None and base_dir is not None and not Path(key).is_absolute():
+        resolved = str((Path(base_dir) / key).resolve())
+        spec = spec.model_copy(update={"sitl": spec.sitl.model_copy(update={"signing_key_file": resolved})})
     airframe = load_airframe(spec.airframe.name, spec.airframe.overrides, source)
 
     to_ned = enu_to_ned if spec.frame == "enu" else (lambda p: np.asarray(p, dtype=float))
@@ -173,4 +178,4 @@ def parse_mission(data, source: str = "mission") -> Mission:
 
 def load_mission(path) -> Mission:
     path = Path(path)
-    return parse_mission(_read_yaml(path), str(path))
+    return parse_mission(_read_yaml(path), str(path), base_dir=path.parent)

@@ -164,6 +164,10 @@ class SitlSpec(_Strict):
     home_alt_m: FiniteFloat = 488.0
     offboard_loss_timeout_s: PositiveFloat = 0.5  # COM_OF_LOSS_T
     lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for a companion's answer
+    # MAVLink 2 signing on every vehicle link: a file with 64 hex digits or a
+    # passphrase (relative to the mission file). The SITL then ignores and
+    # counts unsigned or wrongly signed frames; the companion signs its own.
+    signing_key_file: str | None = None
 
 
 class ZenohSpec(_Strict):

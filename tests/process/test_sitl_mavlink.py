@@ -173,3 +173,52 @@ def test_companion_without_autopilot_exits_with_a_clear_message(port_base):
     assert r.returncode == 3
     assert "no autopilot heartbeat within 1 s" in r.stderr and "Traceback" not in r.stderr
     assert os.linesep.join(r.stderr.splitlines()[-1:]).count("\n") == 0
+
+
+def test_signing_rejects_unsigned_and_wrongly_signed_frames(port_base, tmp_path):
+    import threading
+    import yaml
+    from companion.link.signing import enable_signing, load_key
+    from companion.mission import parse_mission
+    from conftest import MISSIONS as M
+    from sitl.mavlink_server import SitlServer
+    key_file = tmp_path / "key.txt"
+    key_file.write_text("correct horse battery staple\n")
+    d = yaml.safe_load((M / "paper_circle.yaml").read_text())
+    d["sitl"] = {"signing_key_file": "key.txt"}
+    mission = parse_mission(d, "m.yaml", base_dir=tmp_path)
+    server = SitlServer(mission, speed=4.0, offboard_port_base=port_base, local_port_base=port_base + 40,
+                        log=lambda m: None, signing_key=load_key(key_file))
+    stop = threading.Event()
+    thread = threading.Thread(target=server.run, kwargs={"stop": stop.is_set}, daemon=True)
+    thread.start()
+    clients = []
+    try:
+        plain = Client(port_base)
+        clients.append(plain)
+        with pytest.raises(AssertionError):  # the SITL's signed frames are still parsed, but...
+            plain.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=1.5)  # ...no ACK
+        assert server.counters()["Q1"]["rx_signature_rejected"] >= 1
+        assert not server.autopilots[0].armed
+        plain.close()
+        clients.clear()
+        wrong = Client(port_base)
+        clients.append(wrong)
+        enable_signing(wrong.conn.mav, load_key(tmp_path / "key.txt") [::-1])
+        before = server.counters()["Q1"]["rx_signature_rejected"]
+        with pytest.raises(AssertionError):
+            wrong.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=1.5)
+        assert server.counters()["Q1"]["rx_signature_rejected"] > before
+        wrong.close()
+        clients.clear()
+        good = Client(port_base)
+        clients.append(good)
+        enable_signing(good.conn.mav, load_key(key_file), link_id=3)
+        assert good.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
+        assert server.autopilots[0].armed
+    finally:
+        for c in clients:
+            c.close()
+        stop.set()
+        thread.join(timeout=5)
+        server.close()

@@ -251,3 +251,19 @@ def test_sigint_stops_a_mavlink_mission_cleanly(tmp_path):
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", port))
         sock.close()
+
+
+def test_signed_mission_flies_with_a_signing_companion(tmp_path):
+    (tmp_path / "key.txt").write_text("0123456789abcdef" * 4 + "\n")  # 64 hex digits
+    d = yaml.safe_load((MISSIONS / "paper_circle.yaml").read_text())
+    d["simulation"]["duration_s"] = 5.0
+    d["success"] = {"goal_tolerance_m": None}
+    d["sitl"] = {"signing_key_file": "key.txt"}
+    path = tmp_path / "signed.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    link = s["links"]["Q1"]["sitl"]
+    assert link["rx_signature_rejected"] == 0 and link["rx_setpoints"] > 500
+    assert s["vehicles"]["Q1"]["max_tilt_deg"] < 30
