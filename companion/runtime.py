@@ -74,7 +74,8 @@ class Companion:
         self.lockstep = lockstep
         self.expected_peers = set(mission.vehicle_ids) - {vehicle_id}
         self.peer_wait_timeouts = 0
-        self.peer_ages: list[float] = []  # real-time mode: age of the freshest peer data used
+        self.peer_ages: list[float] = []  # real time: own time - peer's stamp of the data used, s
+        self._said_missing = False
         sim = mission.spec.simulation
         self.control_rate = sim.control_rate_hz
         self.duration = sim.duration_s
@@ -238,8 +239,10 @@ class Companion:
                     self.log(f"lockstep: no state of {missing} for t={s.time_s:.3f} s within "
                              f"{self.mission.spec.zenoh.lockstep_timeout_s:g} s wall "
                              f"(count {self.peer_wait_timeouts})")
-        else:
+        else:  # real time: the freshest state; its age (same time base assumed) is logged
             self.peers.pump(s.time_s)
+            for rec in table.peers.values():
+                self.peer_ages.append(s.time_s - rec.state.time_us * 1e-6)
         for kind, pid in table.events:
             self.log(f"peer {pid}: {kind}")
         table.events.clear()
@@ -249,7 +252,7 @@ class Companion:
         if self.peers is None or self.expected_peers <= self.peers.table.alive:
             return True
         if now - self.first_state_t > 20.0:
-            if not getattr(self, "_said_missing", False):
+            if not self._said_missing:
                 self.log(f"engaging without peers {sorted(self.expected_peers - self.peers.table.alive)}")
                 self._said_missing = True
             return True
@@ -332,6 +335,10 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
         if peers is not None:
             comp.log(f"peer payloads dropped: {peers.table.dropped or 'none'}; "
                      f"lockstep waits timed out: {comp.peer_wait_timeouts}")
+            if comp.peer_ages:
+                ages = np.array(comp.peer_ages)
+                comp.log(f"peer data age: p50 {np.percentile(ages, 50) * 1e3:.1f} ms, "
+                         f"p99 {np.percentile(ages, 99) * 1e3:.1f} ms, max {ages.max() * 1e3:.1f} ms")
             peers.close()
         link.close()
         if report_path is not None:
@@ -348,7 +355,9 @@ def _write_report(path, comp: Companion, peers) -> None:
                     "tx_setpoints": comp.link.stats.tx_setpoints, "tx_commands": comp.link.stats.tx_commands},
         "peers": None if peers is None else {
             "dropped": dict(peers.table.dropped), "lockstep_timeouts": comp.peer_wait_timeouts,
-            "seen": sorted(peers.table.peers)},
+            "seen": sorted(peers.table.peers),
+            "age_p50_s": float(np.percentile(comp.peer_ages, 50)) if comp.peer_ages else None,
+            "age_max_s": float(np.max(comp.peer_ages)) if comp.peer_ages else None},
     }
     tmp = f"{path}.tmp"
     with open(tmp, "w", encoding="utf-8") as f:

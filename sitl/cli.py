@@ -300,7 +300,6 @@ def _print_summary(s: dict, out: Path) -> None:
         print(f"  {vid}: final error {v['final_error_m']:.3f} m, goal at {ttg}, max tilt "
               f"{v['max_tilt_deg']:.1f} deg, thrust {v['min_thrust_n']:.2f}..{v['max_thrust_n']:.2f} N", file=w)
     if s["pairs"]:
-        name, p = min(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"] - kv[1]["initial_distance_m"] * 1e-9)
         ranked = sorted(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"])
         for name, p in ranked[:2]:
             print(f"  pair {name}: min distance {p['min_distance_m']:.2f} m "

@@ -466,10 +466,7 @@ class SitlServer:
                 self._heartbeat(ep, now)
 
     def _heartbeat(self, ep, now: float) -> None:
-        ap = self.autopilots[ep.index]
-        self._send(ep, mavlink.MAVLink_heartbeat_message(
-            mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, ap.base_mode, ap.mode.custom_mode,
-            mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY, 3))
+        self._send(ep, _b_heartbeat(self, ep))
         self._last_hb_wall[ep.index] = now
 
     def _send_telemetry(self) -> None:
@@ -527,13 +524,15 @@ def _attitude_to_rates(R, q_sp, gain: float = 6.0) -> np.ndarray:
 
 
 def _param_table(server: SitlServer) -> dict:
-    ap0 = server.autopilots
+    aps = server.autopilots
     g = server.rate_loop.gains
     af = server.airframe
 
     def ap_param(attr):
-        return (lambda: getattr(ap0[0].params, attr),
-                lambda v: [setattr(a.params, attr, v) for a in ap0])
+        def set_all(v):
+            for a in aps:
+                setattr(a.params, attr, v)
+        return (lambda: getattr(aps[0].params, attr), set_all)
 
     def gain(arr, k):
         return (lambda: arr[k], lambda v: arr.__setitem__(k, v))

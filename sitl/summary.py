@@ -52,6 +52,7 @@ def summarize(mission, series, transport: str, wall_time_s: float,
     err = np.linalg.norm(p_o - series["p_d"], axis=-1)  # (K, N)
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (series["q"][..., 1] ** 2 + series["q"][..., 2] ** 2), -1, 1)))
     rate = np.linalg.norm(series["omega"], axis=-1)
+    airborne = series["p_c"][..., 2] < -0.05
     sim_time = float(t[-1]) if len(t) else 0.0
     tail = t >= sim_time - min(5.0, 0.1 * sim_time)
     tol = succ.goal_tolerance_m if succ.goal_tolerance_m is not None else 0.2
@@ -66,7 +67,8 @@ def summarize(mission, series, transport: str, wall_time_s: float,
             "reached": bool(fin is not None and fin < tol),
             "time_to_goal_s": _time_to_goal(t, err[:, i], tol),
             "max_tilt_deg": _f(_nan(np.nanmax, tilt[:, i])),
-            "min_thrust_n": _f(_nan(np.nanmin, series["thrust_cmd"][:, i])),
+            # in flight: a vehicle resting on the ground before take-off may be told zero thrust
+            "min_thrust_n": _f(_nan(np.nanmin, series["thrust_cmd"][airborne[:, i], i])),
             "max_thrust_n": _f(_nan(np.nanmax, series["thrust_cmd"][:, i])),
             "max_tracking_error_after_m": _f(_nan(np.nanmax, err[after, i])),
             "final_body_rate_rad_s": _f(_nan(np.nanmean, rate[tail, i])),
