@@ -103,7 +103,8 @@ def build_parser() -> argparse.ArgumentParser:
                                       "saturated against regular NSB).")
     plot.add_argument("run_dir", type=Path, metavar="DIR")
     plot.add_argument("--compare", type=Path, default=None, metavar="DIR2",
-                      help="a second run (e.g. the regular-NSB one) for fig7")
+                      help="a second run (e.g. the regular NSB, or the velocity-aware sphere) "
+                           "compared in fig6 (minimum pair distance) and fig7")
 
     val = sub.add_parser("validate", help="check mission files and exit 0 if all are valid",
                          description="Validate mission files against the schema "

@@ -6,7 +6,8 @@ file                   content
 fig3_errors.png        position and velocity errors of p_o (Fig. 3)
 fig4_attitude.png      roll/pitch/yaw and body rates (Fig. 4)
 fig5_paths_enu.png     3-D paths in East-North-Up, starts and goals (Fig. 5)
-fig6_pair_distances.png  distance of every pair, with d marked (Fig. 6)
+fig6_pair_distances.png  distance of every pair, with d marked (Fig. 6); with a
+                       second run, a panel of the minimum pair distance of both
 fig7_obstacle_distance.png  distance to the obstacles; with a second run
                        (e.g. regular NSB) as a second panel (Fig. 7)
 =====================  ==============================================
@@ -95,7 +96,9 @@ def make_figures(run_dir, compare_dir=None) -> list[Path]:
     out.append(_save(fig, run_dir / FIGURES[2], plt))
 
     d = (mission.get("nsb") or {}).get("d_m")
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    compare = _load(Path(compare_dir)) if compare_dir is not None else None
+    fig, axes = plt.subplots(2 if compare else 1, 1, figsize=(8, 8 if compare else 4.5), squeeze=False)
+    ax = axes[0, 0]
     for i, a in enumerate(ids):
         for b in ids[i + 1:]:
             n = min(len(t[a]), len(t[b]))
@@ -107,7 +110,19 @@ def make_figures(run_dir, compare_dir=None) -> list[Path]:
     ax.set_ylabel("pair distance [m]")
     if len(ids) <= 6:
         ax.legend(fontsize=7, ncol=2)
-    ax.set_title("relative distances (Fig. 6)")
+    ax.set_title(f"{mission['name']}: relative distances (Fig. 6)")
+    if compare:
+        ax = axes[1, 0]
+        for m, i_ids, ser in ((mission, ids, series), compare):
+            tt, dmin = _min_pair_distance(i_ids, ser)
+            ax.plot(tt, dmin, label=f"{m['name']} (min {np.min(dmin):.2f} m)")
+        if d:
+            ax.axhline(d, color="k", ls="--", lw=1, label=f"d = {d:g} m")
+        ax.set_ylim(0, 4 * (d or 10))
+        ax.set_xlabel("time [s]")
+        ax.set_ylabel("minimum pair distance [m]")
+        ax.legend(fontsize=8)
+        ax.set_title("minimum over all pairs, both runs")
     out.append(_save(fig, run_dir / FIGURES[3], plt))
 
     runs = [(run_dir, mission, series)]
@@ -134,6 +149,16 @@ def make_figures(run_dir, compare_dir=None) -> list[Path]:
         ax.legend(fontsize=7)
     out.append(_save(fig, run_dir / FIGURES[4], plt))
     return out
+
+
+def _min_pair_distance(ids, series):
+    n = min(len(series[v]["t_s"]) for v in ids)
+    p = np.stack([_vec(series[v], "p_o")[:n] for v in ids])  # (V, n, 3)
+    dmin = np.full(n, np.inf)
+    for i in range(len(ids)):
+        for j in range(i + 1, len(ids)):
+            dmin = np.minimum(dmin, np.linalg.norm(p[i] - p[j], axis=1))
+    return series[ids[0]]["t_s"][:n], dmin
 
 
 def _save(fig, path: Path, plt) -> Path:

@@ -266,3 +266,22 @@ def test_signed_mission_flies_with_a_signing_companion(tmp_path):
     link = s["links"]["Q1"]["sitl"]
     assert link["rx_signature_rejected"] == 0 and link["rx_setpoints"] > 500
     assert s["vehicles"]["Q1"]["max_tilt_deg"] < 30
+
+
+def test_a_crashed_companion_fails_the_run_with_its_name_and_code(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "run", str(MISSIONS / "paper_circle.yaml"),
+                             "--out", str(out), "--port-base", str(free_port_base()), "--quiet"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        csv = out / "Q1.csv"
+        wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 60, 60, "logged rows")
+        subprocess.run(["pkill", "-9", "-f", f"companion --mission {out / 'mission.yaml'}"], check=True)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1
+    assert "companion Q1 exited with code -9" in err and "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert not s["passed"] and "companion Q1 exited with code -9" in s["failures"][0]
