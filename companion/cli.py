@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ardupilot: set GUID_OPTIONS bit 3 so thrust is thrust (otherwise refuse to fly)")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="give up if no autopilot heartbeat arrives within S seconds (default %(default)s)")
+    p.add_argument("--state-source", choices=["auto", "odometry", "attitude+position"], default="auto",
+                   help="ODOMETRY (PX4, the SITL) or ATTITUDE_QUATERNION + LOCAL_POSITION_NED "
+                        "(ArduPilot); auto picks by --autopilot (default %(default)s)")
     p.add_argument("--report", default=None, metavar="FILE",
                    help="write the companion's link and peer counters to FILE (JSON) on exit")
     p.add_argument("--lockstep", action="store_true",
@@ -65,7 +68,8 @@ def run(args) -> int:
     return run_companion(mission, args.vehicle, args.mavlink, args.baud, args.autopilot,
                          args.set_guid_options, stop=lambda: bool(stopping),
                          heartbeat_timeout_s=args.heartbeat_timeout, zenoh_settings=settings,
-                         lockstep=args.lockstep, report_path=args.report)
+                         lockstep=args.lockstep, report_path=args.report,
+                         state_source=args.state_source)
 
 
 def main(argv=None) -> int:

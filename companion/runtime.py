@@ -49,6 +49,17 @@ class VehicleState:
     rates: np.ndarray  # rad/s
 
 
+def state_from_attitude_position(att, pos) -> VehicleState | None:
+    """ATTITUDE_QUATERNION + LOCAL_POSITION_NED (ArduPilot streams these, not ODOMETRY)."""
+    q = np.array([att.q1, att.q2, att.q3, att.q4], float)
+    vals = [pos.x, pos.y, pos.z, pos.vx, pos.vy, pos.vz, att.rollspeed, att.pitchspeed, att.yawspeed]
+    if not (np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5 and all(map(math.isfinite, vals))):
+        return None
+    q = q / np.linalg.norm(q)
+    v_body = quat_to_rotation(q).T @ np.array(vals[3:6])
+    return VehicleState(att.time_boot_ms * 1e-3, np.array(vals[0:3]), q, v_body, np.array(vals[6:9]))
+
+
 def state_from_odometry(msg) -> VehicleState | None:
     q = np.array(msg.q, float)
     vals = [msg.x, msg.y, msg.z, msg.vx, msg.vy, msg.vz, msg.rollspeed, msg.pitchspeed, msg.yawspeed]
@@ -63,7 +74,8 @@ def state_from_odometry(msg) -> VehicleState | None:
 
 class Companion:
     def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
-                 log=None, set_thrust_option: bool = False, peers=None, lockstep: bool = False):
+                 log=None, set_thrust_option: bool = False, peers=None, lockstep: bool = False,
+                 state_source: str = "auto"):
         self.mission = mission
         self.vehicle = mission.vehicle(vehicle_id)
         self.link = link
@@ -94,13 +106,23 @@ class Companion:
         self._arm_due = False
         self.exit_code = EXIT_DONE
         self.thrust_ok = profile == "px4"
+        # where the state comes from: ODOMETRY (PX4, the SITL) or ATTITUDE_QUATERNION +
+        # LOCAL_POSITION_NED (ArduPilot); "auto" picks by profile
+        if state_source == "auto":
+            state_source = "odometry" if profile == "px4" else "attitude+position"
+        self.state_source = state_source
+        self._last_position = None
 
     # -- the loop -------------------------------------------------------------
     def run(self, stop=None, heartbeat_timeout_s: float = 10.0) -> int:
         hb = self.link.wait_heartbeat(heartbeat_timeout_s)
         self.log(f"autopilot {hb.get_srcSystem()}/{hb.get_srcComponent()} found "
                  f"({'PX4' if hb.autopilot == 12 else 'ArduPilot' if hb.autopilot == 3 else hb.autopilot})")
-        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, self.control_rate)
+        if self.state_source == "odometry":
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, self.control_rate)
+        else:  # control is triggered by the attitude sample, with the latest position
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, self.control_rate)
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.control_rate)
         self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
         if self.profile.thrust_param:
             self.link.request_param(self.profile.thrust_param)
@@ -115,8 +137,19 @@ class Companion:
             if msg is None:
                 continue
             mtype = msg.get_type()
-            if mtype == "ODOMETRY":
+            if mtype == "ODOMETRY" and self.state_source == "odometry":
                 state = state_from_odometry(msg)
+                if state is None:
+                    self.link.stats.rx_bad += 1
+                    continue
+                self.on_state(state)
+            elif mtype == "LOCAL_POSITION_NED":
+                self._last_position = msg
+            elif mtype == "ATTITUDE_QUATERNION" and self.state_source != "odometry":
+                pos = self._last_position
+                if pos is None or not 0 <= msg.time_boot_ms - pos.time_boot_ms <= 1500 / self.control_rate:
+                    continue  # no position from this control period to go with this attitude
+                state = state_from_attitude_position(msg, pos)
                 if state is None:
                     self.link.stats.rx_bad += 1
                     continue
@@ -297,7 +330,7 @@ class Companion:
 def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                   profile: str = "px4", set_thrust_option: bool = False, stop=None,
                   heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
-                  report_path=None) -> int:
+                  report_path=None, state_source: str = "auto") -> int:
     try:
         link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1)
     except LinkError as exc:
@@ -325,7 +358,7 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
             link.close()
             return EXIT_LINK
     comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
-                     peers=peers, lockstep=lockstep)
+                     peers=peers, lockstep=lockstep, state_source=state_source)
     try:
         return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
     except LinkError as exc:

@@ -42,9 +42,9 @@ EARTH_RADIUS_M = 6378137.0
 DEFAULT_STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
     mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
-    mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,  # before the attitude: a client pairing
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,            # the two gets the same step's position
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
     mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 5.0,
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,

@@ -285,3 +285,30 @@ def test_a_crashed_companion_fails_the_run_with_its_name_and_code(tmp_path):
     assert "companion Q1 exited with code -9" in err and "Traceback" not in err
     s = json.loads((out / "summary.json").read_text())
     assert not s["passed"] and "companion Q1 exited with code -9" in s["failures"][0]
+
+
+def test_companion_flies_from_attitude_and_position_streams(tmp_path):
+    """The ArduPilot state path (no ODOMETRY), against the SITL."""
+    from companion.mission import load_mission
+    from sitl.mavlink_server import SitlServer
+    base = free_port_base()
+    mission = load_mission(MISSIONS / "paper_circle.yaml")
+    server = SitlServer(mission, lockstep=True, offboard_port_base=base, local_port_base=base + 40,
+                        log=lambda m: None)
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(MISSIONS / "paper_circle.yaml"),
+                             "--vehicle", "Q1", "--mavlink", f"udpin:127.0.0.1:{base}", "--lockstep",
+                             "--state-source", "attitude+position"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        wait_for(lambda: server.endpoints[0].companion_seen_wall is not None, 30, "the companion",
+                 poll=lambda: server._serve_until(time.monotonic() + 0.05))
+        ap = server.autopilots[0]
+        for _ in range(int(20 * 100)):  # 20 s of autopilot time, lockstep
+            server.step()
+        assert ap.armed and ap.mode is Mode.OFFBOARD
+        assert server.x[0, 2] < -10.0  # climbing towards the circle's 25 m
+        assert server.counters()["Q1"]["lockstep_timeouts"] == 0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        server.close()
