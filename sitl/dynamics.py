@@ -118,10 +118,12 @@ class QuadrotorDynamics:
             k3 = f(x + (0.5 * dt) * k2)
             k4 = f(x + dt * k3)
             x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-            q = x[:, Q]
-            q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
             if self.ground and x[:, 2].max() > 0.0:
                 self._ground_contact(x)
+        # The model keeps |q| = 1 exactly and RK4 drifts from it by O(dt^5) per
+        # step: renormalising once per call (a few steps) keeps q a unit quaternion.
+        q = x[:, Q]
+        q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
         return x
 
     def _vector_field(self, x, cmd, body_acc):
@@ -140,8 +142,7 @@ class QuadrotorDynamics:
         wrench = self.wrench(cmd)
         if not poly:
             return lambda s: self.derivative(s, wrench, body_acc)
-        const = self._wrench_rates(wrench, body_acc)
-        return lambda s: field(s, const)
+        return field.with_inputs(self._wrench_rates(wrench, body_acc))
 
     def _wrench_rates(self, wrench: np.ndarray, body_acc) -> np.ndarray:
         """The part of x_dot that the inputs give: -T/m on v_z, J^-1 tau on omega."""
@@ -208,21 +209,32 @@ class _PolynomialField:
             for r in range(4):
                 for c in range(3):
                     c2[iq + a, iw + c, 6 + r] += _Q_TO_G[a, 3 * r + c]  # q_dot = G(q) omega
-        self._coeffs = np.vstack([c2.reshape(ns * ns, STATE_SIZE), c3.reshape(48, STATE_SIZE)])
+        # the last STATE_SIZE feature columns carry the input terms, with identity coefficients
+        self._coeffs = np.vstack([c2.reshape(ns * ns, STATE_SIZE), c3.reshape(48, STATE_SIZE),
+                                  np.eye(STATE_SIZE)])
         self._cache: dict[int, tuple] = {}
 
     def __call__(self, x: np.ndarray, const: np.ndarray) -> np.ndarray:
-        n = x.shape[0]
+        return self.with_inputs(const)(x)
+
+    def with_inputs(self, const: np.ndarray):
+        """x -> x_dot with the input terms ``const`` (N, 17) held: one matmul per call."""
+        n = const.shape[0]
         s, feats = self._buffers(n)
-        s[:, :10] = x[:, 3:13]
+        feats[:, 169:] = const
         s2 = feats[:, :121].reshape(n, 11, 11)
-        np.multiply(s[:, :, None], s[:, None, :], out=s2)
-        np.multiply(s2[:, 3:7, 3:7, None], s[:, None, None, 0:3],
-                    out=feats[:, 121:].reshape(n, 4, 4, 3))
-        return feats @ self._coeffs + const
+        qqv = feats[:, 121:169].reshape(n, 4, 4, 3)
+        coeffs = self._coeffs
+
+        def f(x: np.ndarray) -> np.ndarray:
+            s[:, :10] = x[:, 3:13]
+            np.multiply(s[:, :, None], s[:, None, :], out=s2)
+            np.multiply(s2[:, 3:7, 3:7, None], s[:, None, None, 0:3], out=qqv)
+            return feats @ coeffs
+        return f
 
     def _buffers(self, n: int):
         bufs = self._cache.get(n)
         if bufs is None:
-            bufs = self._cache[n] = (np.ones((n, 11)), np.empty((n, 169)))
+            bufs = self._cache[n] = (np.ones((n, 11)), np.empty((n, 169 + STATE_SIZE)))
         return bufs

@@ -218,15 +218,21 @@ class SitlServer:
             self.rate_loop.reset(i)
         active = np.zeros(n, bool)
         active[rate_rows] = True
+        all_rates = len(rate_rows) == n
+        idle = np.array(idle_rows, int)
         x = self.x
         for _ in range(self.substeps):
-            wrench = fixed.copy()
             if rate_rows:
-                tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt_phys, active)
-                wrench[rate_rows, 0] = thrust[rate_rows]
-                wrench[rate_rows, 1:] = tau[rate_rows]
+                tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt_phys, None if all_rates else active)
+                if all_rates:  # the common case: no fancy indexing in the physics loop
+                    wrench = np.column_stack([thrust, tau])
+                else:
+                    wrench = np.where(active[:, None], np.column_stack([thrust, tau]), fixed)
+            else:
+                wrench = fixed
             rotors = self.mixer.rotor_speeds(wrench)
-            rotors[idle_rows] = 0.0
+            if idle.size:
+                rotors[idle] = 0.0
             x = self.dyn.step(x, rotors)
         self.x = x
         self.last_wrench = self.mixer.wrench(rotors)

@@ -39,11 +39,16 @@ class RateLoop:
         """Torques (N, 3) for body-rate setpoints (N, 3); ``active`` rows integrate."""
         g = self.gains
         err = rate_sp - omega
-        if active is None:
-            active = np.ones(len(err), bool)
-        self.integral[active] = np.clip(self.integral[active] + g.i * err[active] * dt,
-                                        -g.i_limit, g.i_limit)
-        d_err = (err - self.prev_error) / dt
+        if active is None:  # every row integrates
+            self.integral = np.minimum(np.maximum(self.integral + (g.i * dt) * err, -g.i_limit), g.i_limit)
+        else:
+            self.integral[active] = np.clip(self.integral[active] + g.i * err[active] * dt,
+                                            -g.i_limit, g.i_limit)
+        acc = g.p * err + self.integral
+        if g.d.any():
+            acc = acc + g.d * (err - self.prev_error) / dt
+        if g.ff.any():
+            acc = acc + g.ff * rate_sp
         self.prev_error = err
-        acc = g.p * err + self.integral + g.d * d_err + g.ff * rate_sp
-        return self.inertia * acc + cross(omega, self.inertia * omega)
+        Jw = self.inertia * omega
+        return self.inertia * acc + cross(omega, Jw)

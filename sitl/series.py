@@ -100,30 +100,31 @@ class SeriesRecorder:
         for f in self._files:
             f.write(",".join(COLUMNS) + "\n")
             f.flush()
-        self._rows: list[list[np.ndarray]] = [[] for _ in self._files]
+        self._samples: list[dict] = []
         self._flush_every = flush_every
+        self._raw = [f for f in SERIES_FIELDS if f not in DERIVED_FIELDS]
 
     def append(self, sample: dict) -> None:
-        """One sample: ``t`` scalar and each field (vehicles, ...)."""
-        t = float(sample["t"])
-        sample = dict(sample)
-        fill_derived(sample, self._obstacles)
-        parts = [np.asarray(sample[f], float).reshape(len(self._files), -1) for f in SERIES_FIELDS]
-        block = np.hstack(parts)
-        for i, rows in enumerate(self._rows):
-            rows.append(np.concatenate([[t], block[i]]))
-        if len(self._rows[0]) >= self._flush_every:
+        """One sample: ``t`` scalar and each field (vehicles, ...); copied, written in blocks."""
+        self._samples.append({"t": float(sample["t"]),
+                              **{f: np.array(sample[f], float) for f in self._raw}})
+        if len(self._samples) >= self._flush_every:
             self.flush()
 
     def flush(self) -> None:
-        for f, rows in zip(self._files, self._rows):
-            if rows and not f.closed:
-                block = np.array(rows)
-                # one formatting call for the block: several times faster than savetxt
-                line = ",".join(["%.9g"] * block.shape[1]) + "\n"
-                f.write((line * block.shape[0]) % tuple(block.ravel().tolist()))
-                f.flush()
-            rows.clear()
+        if not self._samples or self._files[0].closed:
+            return
+        k, n = len(self._samples), len(self._files)
+        block = {f: np.stack([smp[f] for smp in self._samples]) for f in self._raw}
+        fill_derived(block, self._obstacles)  # vectorised over the block
+        t = np.array([smp["t"] for smp in self._samples])
+        table = np.concatenate([np.broadcast_to(t[:, None, None], (k, n, 1))]
+                               + [np.asarray(block[f], float).reshape(k, n, -1) for f in SERIES_FIELDS], axis=2)
+        line = ",".join(["%.9g"] * table.shape[2]) + "\n"  # one formatting call per file
+        for i, f in enumerate(self._files):
+            f.write((line * k) % tuple(table[:, i, :].ravel().tolist()))
+            f.flush()
+        self._samples.clear()
 
     def close(self) -> None:
         self.flush()
