@@ -104,6 +104,7 @@ class Companion:
         self._pending: dict[int, float] = {}  # command -> autopilot time sent
         self._last_state_t = -1.0
         self._arm_due = False
+        self._rejoining = False
         self.exit_code = EXIT_DONE
         self.thrust_ok = profile == "px4"
         # where the state comes from: ODOMETRY (PX4, the SITL) or ATTITUDE_QUATERNION +
@@ -183,8 +184,18 @@ class Companion:
     def on_heartbeat(self, msg) -> None:
         armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         if self.phase is Phase.ENGAGED and not (armed and self.profile.in_offboard(msg.custom_mode)):
-            self.log(f"autopilot left offboard (now {self.profile.mode_name(msg.custom_mode)}, "
-                     f"{'armed' if armed else 'disarmed'}); not re-engaging")
+            policy = self.mission.spec.companion
+            now = self.profile.mode_name(msg.custom_mode)
+            if policy.reengage == "auto" and armed:
+                self.log(f"autopilot left offboard (now {now}); re-engaging after "
+                         f"{policy.rejoin_after_s:g} s of healthy link")
+                self.phase = Phase.STREAMING
+                self.first_state_t = None  # the healthy period starts with the next sample
+                self.guidance._generator = None  # the reference restarts where the vehicle is
+                self._rejoining = True
+                return
+            self.log(f"autopilot left offboard (now {now}, {'armed' if armed else 'disarmed'}); "
+                     f"not re-engaging (companion.reengage: {policy.reengage})")
             self.exit_code = EXIT_ABORTED
             self.phase = Phase.DONE
 
@@ -233,12 +244,13 @@ class Companion:
         if self._arm_due:
             self._arm_due = False
             self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        if self.phase is Phase.STREAMING and self.thrust_ok and s.time_s - self.first_state_t >= 1.0 \
+        wait = self.mission.spec.companion.rejoin_after_s if self._rejoining else 1.0
+        if self.phase is Phase.STREAMING and self.thrust_ok and s.time_s - self.first_state_t >= wait \
                 and self._peers_ready(s.time_s):
             self.phase = Phase.REQUEST_OFFBOARD
             self._send_command(mavlink.MAV_CMD_DO_SET_MODE, *self.profile.mode_params("offboard"))
         if self.phase is Phase.ENGAGED:
-            if self.t0 is None:
+            if self.t0 is None:  # the mission clock starts once; a re-engagement keeps it
                 self.t0 = s.time_s
             t = s.time_s - self.t0
             if t >= self.duration:
@@ -249,8 +261,11 @@ class Companion:
                 rates, thrust = self.control_step(t, s)
                 self.link.send_rates(ms, rates, thrust, TYPE_MASK_BODY_RATES)
                 return
-        # keep-alive: level, zero thrust on the ground (PX4 needs the stream before OFFBOARD)
-        self.link.send_rates(ms, (0.0, 0.0, 0.0), 0.0, TYPE_MASK_BODY_RATES)
+        # keep-alive (PX4 needs the stream before OFFBOARD): level; zero thrust on the
+        # ground, hover thrust in the air (so a re-engagement starts without a drop)
+        airborne = s.position[2] < -0.2
+        hover = self.model.mass * self.model.gravity / self.rate_model.max_thrust
+        self.link.send_rates(ms, (0.0, 0.0, 0.0), hover if airborne else 0.0, TYPE_MASK_BODY_RATES)
 
     def _exchange_with_peers(self, s: VehicleState) -> None:
         if self.peers is None:

@@ -278,6 +278,7 @@ def _sitl(args) -> int:
                             signing_key=key)
     except OSError as exc:
         return _bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")
+    server.mission_t0 = 0.0  # standalone: faults are timed from boot
     for ep, v in zip(server.endpoints, mission.vehicles):
         print(f"{v.id}: system {ep.sysid}, MAVLink UDP {ep.sock.getsockname()[0]}:"
               f"{ep.sock.getsockname()[1]} -> {ep.peer[0]}:{ep.peer[1]}", file=sys.stderr)

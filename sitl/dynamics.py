@@ -67,9 +67,10 @@ class QuadrotorDynamics:
         self._field = _PolynomialField(airframe, self.gravity)
 
     # -- the model -------------------------------------------------------
-    def wrench(self, rotor_speeds: np.ndarray) -> np.ndarray:
+    def wrench(self, rotor_speeds: np.ndarray, efficiency=None) -> np.ndarray:
         """[T, tau_x, tau_y, tau_z] (N, 4) from rotor speeds, eqs (2)-(3)."""
-        return (rotor_speeds * rotor_speeds) @ self._alloc_t
+        w2 = rotor_speeds * rotor_speeds
+        return (w2 if efficiency is None else w2 * efficiency) @ self._alloc_t
 
     def derivative(self, x: np.ndarray, wrench: np.ndarray, force_b_acc=None) -> np.ndarray:
         """x_dot for a wrench (N, 4) [T, tau]; force_b_acc is an extra body acceleration.
@@ -94,25 +95,31 @@ class QuadrotorDynamics:
         dx[:, ROTOR] = 0.0
         return dx
 
-    def step(self, x: np.ndarray, rotor_cmd: np.ndarray, force_n=None) -> np.ndarray:
+    def step(self, x: np.ndarray, rotor_cmd: np.ndarray, force_n=None, rotor_efficiency=None) -> np.ndarray:
         """One RK4 step of dt."""
-        return self.advance(x, rotor_cmd, 1, force_n)
+        return self.advance(x, rotor_cmd, 1, force_n, rotor_efficiency)
 
-    def advance(self, x: np.ndarray, rotor_cmd: np.ndarray, steps: int, force_n=None) -> np.ndarray:
-        """``steps`` RK4 steps of dt with the command (and force) held."""
+    def advance(self, x: np.ndarray, rotor_cmd: np.ndarray, steps: int, force_n=None,
+                rotor_efficiency=None) -> np.ndarray:
+        """``steps`` RK4 steps of dt with the command (and force) held.
+
+        ``force_n`` (N, 3): an external force in NED (wind, gusts);
+        ``rotor_efficiency`` (N, 4): the fraction of thrust and moment each rotor
+        still gives (a degraded rotor). Neither is known to the autopilot."""
         dt = self.dt
         cmd = np.minimum(np.maximum(rotor_cmd, 0.0), self.airframe.rotor_speed_max)
         body_acc = None
         if not self.motor_lag:
             x = x.copy()
             x[:, ROTOR] = cmd
-        f = self._vector_field(x, cmd, None)
+        eff = None if rotor_efficiency is None else np.asarray(rotor_efficiency, float)
+        f = self._vector_field(x, cmd, None, eff)
         for _ in range(steps):
             if force_n is not None:
                 # Held in NED; rotated into the body with the attitude at the step start.
                 body_acc = np.einsum("nji,nj->ni", rotation_matrices(x),
                                      np.asarray(force_n, float)) * self._inv_mass
-                f = self._vector_field(x, cmd, body_acc)
+                f = self._vector_field(x, cmd, body_acc, eff)
             k1 = f(x)
             k2 = f(x + (0.5 * dt) * k1)
             k3 = f(x + (0.5 * dt) * k2)
@@ -126,20 +133,20 @@ class QuadrotorDynamics:
         q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
         return x
 
-    def _vector_field(self, x, cmd, body_acc):
+    def _vector_field(self, x, cmd, body_acc, eff=None):
         """x -> x_dot for the held command; the polynomial form while numpy's
         per-call cost dominates (small batches), the readable one otherwise."""
         poly = x.shape[0] < 64
         field = self._field
         if self.motor_lag:
             def f(s):
-                wrench = self.wrench(s[:, ROTOR])
+                wrench = self.wrench(s[:, ROTOR], eff)
                 dx = (field(s, self._wrench_rates(wrench, body_acc)) if poly
                       else self.derivative(s, wrench, body_acc))
                 dx[:, ROTOR] = (cmd - s[:, ROTOR]) * self._inv_tau_m
                 return dx
             return f
-        wrench = self.wrench(cmd)
+        wrench = self.wrench(cmd, eff)
         if not poly:
             return lambda s: self.derivative(s, wrench, body_acc)
         return field.with_inputs(self._wrench_rates(wrench, body_acc))

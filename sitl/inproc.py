@@ -17,6 +17,7 @@ from companion.control.prediction import predict_state
 from companion.control.saturated import (control, displaced_point,
                                          displaced_point_velocity, yaw_torque)
 from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.faults import FaultSchedule
 from sitl.mixer import Mixer
 from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
 
@@ -54,6 +55,7 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
     rec["t"] = np.arange(ticks + 1) * dt_c
 
     horizon = 0.5 * dt_c + mission.spec.controller.latency_s
+    faults = FaultSchedule(mission)
     wrench = np.zeros((n, 4))
     wall0 = time.perf_counter()
     interrupted = False
@@ -62,15 +64,18 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
         for k in range(ticks + 1):
             t = k * dt_c
             R = rotation_matrices(x)
-            v_b, w = x[:, 3:6], x[:, 10:13]
-            p_o = displaced_point(model, x[:, 0:3], R)
-            v_o = displaced_point_velocity(model, R, v_b, w)
+            p_o = displaced_point(model, x[:, 0:3], R)  # truth, for peers and the record
+            v_o = displaced_point_velocity(model, R, x[:, 3:6], x[:, 10:13])
+            xm = faults.noisy(t, x)  # what the sensors report
+            Rm = R if xm is x else rotation_matrices(xm)
+            v_b, w = xm[:, 3:6], xm[:, 10:13]
+            p_om = p_o if xm is x else displaced_point(model, xm[:, 0:3], Rm)
             others = np.broadcast_to(np.vstack([p_o, obstacles]), (n, n + len(obstacles), 3))
             others_v = np.broadcast_to(np.vstack([v_o, np.zeros_like(obstacles)]), others.shape)
-            ref = guidance.reference(t, p_o, others, dt_c, not_self, others_velocity=others_v)
+            ref = guidance.reference(t, p_om, others, dt_c, not_self, others_velocity=others_v)
             p_r, v_r, a_r = ref.position, ref.velocity, ref.acceleration
             # The control law acts on the state and reference when the command takes effect.
-            pc_h, R_h, vb_h, w_h = predict_state(model, x[:, 0:3], R, v_b, w, wrench, horizon)
+            pc_h, R_h, vb_h, w_h = predict_state(model, xm[:, 0:3], Rm, v_b, w, wrench, horizon)
             e1 = displaced_point(model, pc_h, R_h) - (p_r + horizon * v_r + 0.5 * horizon ** 2 * a_r)
             e2 = displaced_point_velocity(model, R_h, vb_h, w_h) - (v_r + horizon * a_r)
             u = control(model, R_h, vb_h, w_h, e1, e2, a_r)
@@ -87,7 +92,7 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
                 progress.update(t, p_o, rec["p_d"][k])
             if k == ticks:
                 break
-            x = dyn.advance(x, rotors, substeps)
+            x = dyn.advance(x, rotors, substeps, faults.force(t), faults.rotor_efficiency(t))
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM (the CLI maps it): keep what was run
         interrupted = True
     finally:

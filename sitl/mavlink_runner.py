@@ -55,8 +55,10 @@ def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report,
             out.close()
 
 
-def _check_children(procs, ids) -> None:
-    for vid, p in zip(ids, procs):
+def _check_children(procs, ids, expected=()) -> None:
+    for i, (vid, p) in enumerate(zip(ids, procs)):
+        if i in expected:  # killed by a companion_crash fault
+            continue
         code = p.poll()
         if code is not None:
             raise RunError(f"companion {vid} exited with code {code} (see its log, companion_{vid}.log)")
@@ -81,7 +83,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     ids = mission.vehicle_ids
     procs = []
     if progress is not None:
-        server.on_event = lambda i, text: progress.event(server.t, f"{ids[i]}: {text}")
+        server.on_event = lambda i, text: progress.event(server.mission_t, f"{ids[i]}: {text}")
     model = controller_model(mission)
     sim = spec.simulation
     ticks = int(round(sim.duration_s * sim.control_rate_hz))
@@ -111,9 +113,17 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             if not lockstep:
                 server._serve_until(wall0 + server.t / speed)
         t_start = server.t
+        server.mission_t0 = t_start
+        crashes = server.faults.crashes()
+        crashed = set()
         wall_start = time.perf_counter()
         for k in range(ticks + 1):
-            _check_children(procs, ids)
+            while crashes and k / sim.control_rate_hz >= crashes[0][0]:
+                _, i = crashes.pop(0)
+                procs[i].kill()
+                crashed.add(i)
+                log(f"fault: companion {ids[i]} killed at t={k / sim.control_rate_hz:.2f} s")
+            _check_children(procs, ids, crashed)
             _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
             if k < ticks:
                 server.step()

@@ -32,6 +32,7 @@ from companion.link.signing import enable_signing
 from sitl.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
                             Params, Setpoint)
 from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.faults import FaultSchedule
 from sitl.mixer import Mixer
 from sitl.rate_loop import RateLoop, RateLoopGains
 
@@ -69,6 +70,8 @@ class LinkCounters:
     rx_ignored: int = 0
     tx_messages: int = 0
     lockstep_timeouts: int = 0
+    rx_lost_fault: int = 0  # frames dropped by a link_blackout / packet_loss fault
+    tx_lost_fault: int = 0
 
 
 @dataclass
@@ -84,6 +87,7 @@ class Endpoint:
     companion_seen_wall: float | None = None
     answered_ms: int = -1  # time_boot_ms of the latest setpoint
     tlog: object = None  # open binary file, or None
+    lost_this_tick: bool = False  # a fault dropped a frame: lockstep does not wait for it
 
 
 class SitlServer:
@@ -131,6 +135,9 @@ class SitlServer:
             self.endpoints.append(Endpoint(i, i + 1, sock, (spec.bind_address, base_off + i),
                                            new_codec(i + 1, MAV_COMP_ID_AUTOPILOT1)))
         self.params = _param_table(self)
+        self.faults = FaultSchedule(mission)
+        self.mission_t0 = None  # autopilot time at which mission time starts; faults wait for it
+        self.x_meas = self.x  # the state as the telemetry reports it (noise faults)
         self.signing = signing_key is not None
         if signing_key is not None:
             for ep in self.endpoints:
@@ -145,6 +152,11 @@ class SitlServer:
     @property
     def t(self) -> float:
         return self.tick * self.dt_tick
+
+    @property
+    def mission_t(self) -> float:
+        """Mission time (the faults' clock); negative until the mission starts."""
+        return -1.0 if self.mission_t0 is None else self.t - self.mission_t0
 
     @property
     def time_boot_ms(self) -> int:
@@ -175,6 +187,9 @@ class SitlServer:
 
     def step(self) -> None:
         """One control tick: telemetry for t, inputs, logic, physics to t + dt."""
+        for ep in self.endpoints:
+            ep.lost_this_tick = False
+        self.x_meas = self.faults.noisy(self.mission_t, self.x)
         self._send_telemetry()
         if self.lockstep:
             self._wait_for_answers()
@@ -221,6 +236,8 @@ class SitlServer:
         all_rates = len(rate_rows) == n
         idle = np.array(idle_rows, int)
         x = self.x
+        tm = self.mission_t
+        force, efficiency = self.faults.force(tm), self.faults.rotor_efficiency(tm)
         for _ in range(self.substeps):
             if rate_rows:
                 tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt_phys, None if all_rates else active)
@@ -233,7 +250,7 @@ class SitlServer:
             rotors = self.mixer.rotor_speeds(wrench)
             if idle.size:
                 rotors[idle] = 0.0
-            x = self.dyn.step(x, rotors)
+            x = self.dyn.step(x, rotors, force, efficiency)
         self.x = x
         self.last_wrench = self.mixer.wrench(rotors)
 
@@ -288,7 +305,8 @@ class SitlServer:
         while True:
             self._poll()
             waiting = [ep for ep in self.endpoints
-                       if ep.companion_seen_wall is not None and ep.answered_ms < ms]
+                       if ep.companion_seen_wall is not None and ep.answered_ms < ms
+                       and not ep.lost_this_tick]
             if not waiting:
                 return
             now = time.monotonic()
@@ -324,6 +342,10 @@ class SitlServer:
                 continue
             if ep.mav.buf_len() > 0:  # a truncated frame at the end of the datagram
                 ep.counters.rx_bad += 1
+            if self.faults.faults and self.faults.link_down(self.mission_t, ep.index):
+                ep.counters.rx_lost_fault += 1
+                ep.lost_this_tick = True
+                continue
             good = [m for m in msgs if m.get_type() != "BAD_DATA"
                     and not isinstance(m, mavlink.MAVLink_unknown)]
             if good:  # only a sender of valid MAVLink becomes the peer we answer
@@ -335,6 +357,10 @@ class SitlServer:
                 self._handle(ep, msg)
 
     def _send(self, ep: Endpoint, msg) -> None:
+        if self.faults.faults and self.faults.link_down(self.mission_t, ep.index):
+            ep.counters.tx_lost_fault += 1
+            ep.lost_this_tick = True
+            return
         frame = msg.pack(ep.mav)
         if ep.tlog is not None:
             self._tlog(ep, frame)
@@ -584,13 +610,13 @@ def _b_sys_status(s, ep):
 
 
 def _b_attitude(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     r, p, y = euler_from_rotation(quat_to_rotation(x[6:10]))
     return mavlink.MAVLink_attitude_message(s.time_boot_ms, r, p, y, *x[10:13])
 
 
 def _b_attitude_quaternion(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     return mavlink.MAVLink_attitude_quaternion_message(s.time_boot_ms, *x[6:10], *x[10:13], [0, 0, 0, 0])
 
 
@@ -599,13 +625,13 @@ def _ned_velocity(x):
 
 
 def _b_local_position(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     v = _ned_velocity(x)
     return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *x[0:3], *v)
 
 
 def _b_global_position(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     lat, lon, alt = _geodetic(s, x[0:3])
     v = _ned_velocity(x)
     hdg = (math.degrees(euler_from_rotation(quat_to_rotation(x[6:10]))[2]) % 360.0) * 100
@@ -615,7 +641,7 @@ def _b_global_position(s, ep):
 
 
 def _b_highres_imu(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     R = quat_to_rotation(x[6:10])
     w = s.last_wrench[ep.index]
     # specific force in body axes: thrust and drag (what an accelerometer reads)
@@ -639,7 +665,7 @@ def _b_altitude(s, ep):
 
 
 def _b_odometry(s, ep):
-    x = s.x[ep.index]
+    x = s.x_meas[ep.index]
     nan9 = [float("nan")] + [0.0] * 20
     return mavlink.MAVLink_odometry_message(
         int(s.t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,

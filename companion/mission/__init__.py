@@ -134,6 +134,11 @@ def _cross_checks(spec: MissionSpec, source: str) -> None:
                     f"{source}: vehicles[{i}].start: {a.id} shares the start position "
                     f"{a.start} with {b.id}; expected distinct start positions")
     known = {v.id for v in spec.vehicles}
+    for i, fault in enumerate(spec.faults):
+        for vid in fault.vehicles:
+            if vid not in known:
+                raise MissionError(f"{source}: faults[{i}].vehicles: unknown vehicle {vid!r}, "
+                                   f"expected one of {sorted(known)}")
     for i, pair in enumerate(spec.success.pairs_not_closer_than_start):
         for vid in pair:
             if vid not in known:

@@ -139,6 +139,7 @@ class SimulationSpec(_Strict):
     control_rate_hz: PositiveFloat = 100.0
     log_rate_hz: PositiveFloat = 50.0
     motor_lag: bool = False
+    seed: Annotated[int, Field(ge=0)] = 0  # for noise and packet loss: runs repeat
 
     @model_validator(mode="after")
     def _rates_divide(self):
@@ -188,6 +189,75 @@ class ZenohSpec(_Strict):
     lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for peers' states of a step
 
 
+class _Fault(_Strict):
+    start_s: NonNegFloat = 0.0  # mission time
+    end_s: PositiveFloat | None = None  # None: to the end
+    vehicles: list[str] = []  # empty: every vehicle
+
+    @model_validator(mode="after")
+    def _window(self):
+        if self.end_s is not None and self.end_s <= self.start_s:
+            raise ValueError(f"end_s ({self.end_s}) must be after start_s ({self.start_s})")
+        return self
+
+
+class WindFault(_Fault):
+    """A steady force on the vehicle (N, in the file's frame)."""
+    type: Literal["wind"]
+    force_n: Vec3
+
+
+class GustFault(_Fault):
+    """A (1 - cos) gust peaking at force_n halfway through [start_s, end_s]."""
+    type: Literal["gust"]
+    force_n: Vec3
+    end_s: PositiveFloat
+
+
+class RotorFault(_Fault):
+    """One rotor gives only ``fraction`` of its thrust (and moment)."""
+    type: Literal["rotor_degradation"]
+    rotor: Annotated[int, Field(ge=1, le=4)]
+    fraction: Annotated[float, Field(ge=0, le=1)]
+
+
+class NoiseFault(_Fault):
+    """Gaussian noise on the telemetry the controller sees."""
+    type: Literal["telemetry_noise"]
+    position_std_m: NonNegFloat = 0.0
+    velocity_std_m_s: NonNegFloat = 0.0
+    attitude_std_rad: NonNegFloat = 0.0
+
+
+class BlackoutFault(_Fault):
+    """Every MAVLink frame between the vehicle and its companion is lost (MAVLink transport)."""
+    type: Literal["link_blackout"]
+    end_s: PositiveFloat
+
+
+class LossFault(_Fault):
+    """Each MAVLink frame, either way, is lost with this probability (MAVLink transport)."""
+    type: Literal["packet_loss"]
+    probability: Annotated[float, Field(ge=0, le=1)]
+
+
+class CrashFault(_Fault):
+    """The companion process is killed (SIGKILL) at start_s (MAVLink transport)."""
+    type: Literal["companion_crash"]
+
+
+FaultSpec = Annotated[WindFault | GustFault | RotorFault | NoiseFault | BlackoutFault | LossFault | CrashFault,
+                      Field(discriminator="type")]
+
+
+class CompanionSpec(_Strict):
+    # After the autopilot leaves offboard (a failsafe, a pilot): "never" steps
+    # back for good (exit 1); "auto" streams again and asks for offboard once
+    # the link has been healthy for rejoin_after_s.
+    reengage: Literal["never", "auto"] = "never"
+    rejoin_after_s: PositiveFloat = 1.0
+
+
 class SuccessSpec(_Strict):
     """The mission's own pass/fail criteria; absent ones are not checked."""
 
@@ -219,5 +289,7 @@ class MissionSpec(_Strict):
     simulation: SimulationSpec
     sitl: SitlSpec = SitlSpec()
     zenoh: ZenohSpec = ZenohSpec()
+    companion: CompanionSpec = CompanionSpec()
+    faults: list[FaultSpec] = []
     end_action: Literal["hold", "land"] = "hold"  # what the companion asks for at the end
     success: SuccessSpec = SuccessSpec()

@@ -312,3 +312,55 @@ def test_companion_flies_from_attitude_and_position_streams(tmp_path):
         proc.terminate()
         proc.wait(timeout=10)
         server.close()
+
+
+def _faulted(tmp_path, name, duration, faults, **extra):
+    d = yaml.safe_load((MISSIONS / "paper_static_obstacle.yaml").read_text())
+    d["simulation"]["duration_s"] = duration
+    d["faults"] = faults
+    d.update(extra)
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(d))
+    return path
+
+
+@pytest.mark.parametrize("policy", ["auto", "never"])
+def test_link_blackout_triggers_the_failsafe_and_the_policy_decides(tmp_path, policy):
+    path = _faulted(tmp_path, policy, 30.0, [{"type": "link_blackout", "start_s": 10.0, "end_s": 11.5}],
+                    companion={"reengage": policy})
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base())
+    log = (tmp_path / "out" / "companion_Q1.log").read_text()
+    assert "Failsafe: offboard signal lost" in r.stderr
+    if policy == "never":
+        assert r.returncode == 1 and "companion Q1 exited with code 1" in r.stderr
+        assert "not re-engaging" in log
+    else:
+        assert r.returncode == 0, r.stderr[-2000:]
+        assert "re-engaging after 1 s" in log and log.count("armed; engaging") == 2
+        s = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert s["links"]["Q1"]["sitl"]["tx_lost_fault"] > 100  # 1.5 s of telemetry lost
+        assert s["obstacles"]["O1"]["min_distance_m"] >= 9.3
+
+
+def test_twenty_percent_packet_loss_in_lockstep(tmp_path):
+    path = _faulted(tmp_path, "loss", 60.0, [{"type": "packet_loss", "probability": 0.2}])
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    link = s["links"]["Q1"]["sitl"]
+    assert link["lockstep_timeouts"] == 0
+    lost = link["rx_lost_fault"] + link["tx_lost_fault"]
+    assert 0.15 < lost / (lost + link["rx_messages"] + link["tx_messages"]) < 0.25
+    assert s["obstacles"]["O1"]["min_distance_m"] >= 9.3
+
+
+def test_companion_crash_fault_leaves_the_vehicle_to_its_failsafe(tmp_path):
+    path = _faulted(tmp_path, "crash", 12.0, [{"type": "companion_crash", "start_s": 5.0}],
+                    success={"goal_tolerance_m": None})
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "fault: companion Q1 killed at t=5.00 s" in r.stderr
+    assert "Failsafe: offboard signal lost" in r.stderr and "Failsafe: landing" in r.stderr
+    s = read_series(tmp_path / "out" / "Q1.csv")
+    moving = np.linalg.norm(np.c_[s["v_o_n_m_s"], s["v_o_e_m_s"]], axis=1)
+    assert moving[s["t_s"] < 5.0].max() > 1.5 and moving[s["t_s"] > 9.0].max() < 0.3  # held
