@@ -86,6 +86,10 @@ class Companion:
         self.lockstep = lockstep
         self.expected_peers = set(mission.vehicle_ids) - {vehicle_id}
         self.peer_wait_timeouts = 0
+        # Lost or late frames mean a peer may never publish this step: then the freshest
+        # state is used, as in real time (a wait could only end in a timeout).
+        self._link_faults = any(f.type in ("packet_loss", "latency", "link_blackout", "companion_crash")
+                                for f in mission.spec.faults)
         self.peer_ages: list[float] = []  # real time: own time - peer's stamp of the data used, s
         self._said_missing = False
         sim = mission.spec.simulation
@@ -276,7 +280,7 @@ class Companion:
         self.peers.publish(time_us, displaced_point(m, s.position, R),
                            displaced_point_velocity(m, R, s.velocity_body, s.rates))
         table = self.peers.table
-        if self.lockstep:  # use the peers' states of this same autopilot step
+        if self.lockstep and not self._link_faults:  # use the peers' states of this same step
             def have_all():
                 return all(pid in table.peers and table.peers[pid].state.time_us >= time_us
                            for pid in table.alive)

@@ -83,6 +83,14 @@ class FaultSchedule:
                 return True
         return False
 
+    def delay(self, t: float, i: int) -> float:
+        """One-way delay of a frame on vehicle i's link now, s (0 without a latency fault)."""
+        out = 0.0
+        for f, rows, _ in self.faults:
+            if f.type == "latency" and self._on(f, t) and i in rows:
+                out += max(0.0, f.mean_s + self.rng.uniform(-f.jitter_s, f.jitter_s))
+        return out
+
     def crashes(self):
         """(mission time, vehicle index) of each companion crash."""
         return sorted((f.start_s, int(r)) for f, rows, _ in self.faults if f.type == "companion_crash"

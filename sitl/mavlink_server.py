@@ -12,6 +12,7 @@ with a wall-clock timeout that is counted and reported).
 
 from __future__ import annotations
 
+import heapq
 import math
 import select
 import socket
@@ -88,6 +89,9 @@ class Endpoint:
     answered_ms: int = -1  # time_boot_ms of the latest setpoint
     tlog: object = None  # open binary file, or None
     lost_this_tick: bool = False  # a fault dropped a frame: lockstep does not wait for it
+    await_ms: int | None = None  # stamp of the state sample delivered this tick (lockstep waits for its answer)
+    out_queue: list = field(default_factory=list)  # (release time, seq, frame, stamp): latency faults
+    in_queue: list = field(default_factory=list)  # (release time, seq, message)
 
 
 class SitlServer:
@@ -147,6 +151,7 @@ class SitlServer:
                 ep.tlog = open(f"{tlog_dir}/{v.id}.tlog", "wb")
         self.on_tick = None  # optional callback(server) after each tick (recording)
         self.on_event = None  # optional callback(vehicle index, text) for each STATUSTEXT
+        self._seq = 0  # tie-breaker for the latency queues
 
     # -- time ---------------------------------------------------------------
     @property
@@ -189,6 +194,8 @@ class SitlServer:
         """One control tick: telemetry for t, inputs, logic, physics to t + dt."""
         for ep in self.endpoints:
             ep.lost_this_tick = False
+            ep.await_ms = None
+            self._release_delayed(ep)
         self.x_meas = self.faults.noisy(self.mission_t, self.x)
         self._send_telemetry()
         if self.lockstep:
@@ -298,15 +305,15 @@ class SitlServer:
                 self._drain(by_sock[s])
 
     def _wait_for_answers(self) -> None:
-        """Lockstep: block until every connected companion answered time_boot_ms."""
-        ms = self.time_boot_ms
+        """Lockstep: block until every connected companion has answered the state sample it
+        was sent this tick (none sent, or a fault lost a frame: no wait)."""
         deadline = time.monotonic() + self.lockstep_timeout
         by_sock = {ep.sock: ep for ep in self.endpoints}
         while True:
             self._poll()
             waiting = [ep for ep in self.endpoints
-                       if ep.companion_seen_wall is not None and ep.answered_ms < ms
-                       and not ep.lost_this_tick]
+                       if ep.companion_seen_wall is not None and ep.await_ms is not None
+                       and ep.answered_ms < ep.await_ms and not ep.lost_this_tick]
             if not waiting:
                 return
             now = time.monotonic()
@@ -353,22 +360,51 @@ class SitlServer:
                 if ep.tlog is not None:
                     for m in good:
                         self._tlog(ep, bytes(m.get_msgbuf()))
+            delay = self.faults.delay(self.mission_t, ep.index) if self.faults.faults else 0.0
             for msg in msgs:
-                self._handle(ep, msg)
+                if delay > 0 and msg in good:  # latency fault: it arrived, it acts later
+                    if msg.get_type() == "SET_ATTITUDE_TARGET":
+                        ep.answered_ms = max(ep.answered_ms, int(msg.time_boot_ms))
+                    self._seq += 1
+                    heapq.heappush(ep.in_queue, (self.t + delay, self._seq, msg))
+                else:
+                    self._handle(ep, msg)
 
     def _send(self, ep: Endpoint, msg) -> None:
-        if self.faults.faults and self.faults.link_down(self.mission_t, ep.index):
-            ep.counters.tx_lost_fault += 1
-            ep.lost_this_tick = True
-            return
+        delay = 0.0
+        if self.faults.faults:
+            if self.faults.link_down(self.mission_t, ep.index):
+                ep.counters.tx_lost_fault += 1
+                ep.lost_this_tick = True
+                return
+            delay = self.faults.delay(self.mission_t, ep.index)
         frame = msg.pack(ep.mav)
+        stamp = _state_stamp_ms(msg)
+        if stamp is not None and ep.streams_hz.get(msg.get_msgId(), 0.0) < 0.999 / self.dt_tick:
+            stamp = None  # a state stream slower than the control rate drives no answer
+        if delay > 0:  # latency fault: sent at the first tick after t + delay
+            self._seq += 1
+            heapq.heappush(ep.out_queue, (self.t + delay, self._seq, frame, stamp))
+            return
+        self._transmit(ep, frame, stamp)
+
+    def _transmit(self, ep: Endpoint, frame: bytes, stamp) -> None:
         if ep.tlog is not None:
             self._tlog(ep, frame)
         try:
             ep.sock.sendto(frame, ep.peer)
             ep.counters.tx_messages += 1
         except OSError:
-            pass
+            return
+        if stamp is not None:  # a state sample a companion answers
+            ep.await_ms = stamp if ep.await_ms is None else max(ep.await_ms, stamp)
+
+    def _release_delayed(self, ep: Endpoint) -> None:
+        while ep.out_queue and ep.out_queue[0][0] <= self.t + 1e-9:
+            _, _, frame, stamp = heapq.heappop(ep.out_queue)
+            self._transmit(ep, frame, stamp)
+        while ep.in_queue and ep.in_queue[0][0] <= self.t + 1e-9:
+            self._handle(ep, heapq.heappop(ep.in_queue)[2])
 
     # -- incoming ---------------------------------------------------------------
     def _handle(self, ep: Endpoint, msg) -> None:
@@ -495,10 +531,14 @@ class SitlServer:
         now = time.monotonic()
         for ep in self.endpoints:
             if now - self._last_hb_wall[ep.index] >= 1.0:
-                self._heartbeat(ep, now)
+                self._heartbeat(ep, now, wall=True)
 
-    def _heartbeat(self, ep, now: float) -> None:
-        self._send(ep, _b_heartbeat(self, ep))
+    def _heartbeat(self, ep, now: float, wall: bool = False) -> None:
+        if wall:  # liveness while the clock stalls: lost frames apply, sim-time latency cannot
+            if not (self.faults.faults and self.faults.link_down(self.mission_t, ep.index)):
+                self._transmit(ep, _b_heartbeat(self, ep).pack(ep.mav), None)
+        else:
+            self._send(ep, _b_heartbeat(self, ep))
         self._last_hb_wall[ep.index] = now
 
     def _send_telemetry(self) -> None:
@@ -532,6 +572,16 @@ class SitlServer:
                 c["rx_signature_rejected"] = ep.mav.signing.reject_count
             out[self.mission.vehicles[ep.index].id] = c
         return out
+
+
+def _state_stamp_ms(msg) -> int | None:
+    """time_boot_ms of a state message a companion answers (ODOMETRY, ATTITUDE_QUATERNION)."""
+    mid = msg.get_msgId()
+    if mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+        return int(round(msg.time_usec / 1000))
+    if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+        return int(msg.time_boot_ms)
+    return None
 
 
 def _reset_parser(mav) -> None:

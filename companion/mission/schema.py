@@ -241,12 +241,21 @@ class LossFault(_Fault):
     probability: Annotated[float, Field(ge=0, le=1)]
 
 
+class LatencyFault(_Fault):
+    """Each MAVLink frame, either way, is delayed by mean_s +- jitter_s (uniform), in
+    autopilot time, released at the first control tick after it is due (MAVLink transport)."""
+    type: Literal["latency"]
+    mean_s: NonNegFloat
+    jitter_s: NonNegFloat = 0.0
+
+
 class CrashFault(_Fault):
     """The companion process is killed (SIGKILL) at start_s (MAVLink transport)."""
     type: Literal["companion_crash"]
 
 
-FaultSpec = Annotated[WindFault | GustFault | RotorFault | NoiseFault | BlackoutFault | LossFault | CrashFault,
+FaultSpec = Annotated[WindFault | GustFault | RotorFault | NoiseFault | BlackoutFault | LossFault
+                      | LatencyFault | CrashFault,
                       Field(discriminator="type")]
 
 

@@ -364,3 +364,20 @@ def test_companion_crash_fault_leaves_the_vehicle_to_its_failsafe(tmp_path):
     s = read_series(tmp_path / "out" / "Q1.csv")
     moving = np.linalg.norm(np.c_[s["v_o_n_m_s"], s["v_o_e_m_s"]], axis=1)
     assert moving[s["t_s"] < 5.0].max() > 1.5 and moving[s["t_s"] > 9.0].max() < 0.3  # held
+
+
+def test_reconfiguration_survives_loss_and_latency(tmp_path):
+    """20 % packet loss and 10 +- 5 ms latency on every link: a wired companion's worst day."""
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["faults"] = [{"type": "packet_loss", "probability": 0.2},
+                   {"type": "latency", "mean_s": 0.010, "jitter_s": 0.005}]
+    d["controller"]["latency_s"] = 0.02  # the known part of the delay, for the prediction
+    d["success"].update({"min_pair_distance_m": 8.5, "max_tilt_deg": None})  # 0.85 d
+    path = tmp_path / "lossy.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base(), timeout=600)
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert all(v["final_error_m"] < 0.2 for v in s["vehicles"].values())
+    assert all(p["min_distance_m"] >= 8.5 for k, p in s["pairs"].items() if k != "Q1-Q2")
+    assert all(link["sitl"]["lockstep_timeouts"] == 0 for link in s["links"].values())
