@@ -1,0 +1,189 @@
+"""pytest plugin (registered by the package's ``pytest11`` entry point): fixtures
+for hardware-in-the-loop-style tests over real processes and sockets.
+
+Fixtures
+    ``sitl``       start(mission) -> a running SITL (a :class:`SitlHandle`) on free loopback ports
+    ``companion``  start(mission, vehicle, endpoint=None) -> a companion process
+    ``swarm``      run(mission, *args) -> summary dict of ``quadswarm run``
+    ``wait_for``   wait_for(condition, timeout_s, what): poll with a deadline, never sleep-and-hope
+
+``mission`` is a path or an inline dict (the mission file's content).
+
+Option ``--autopilot-endpoint CONNECTION`` points ``companion`` at an external
+autopilot (real HIL: a PX4 or ArduPilot on serial/UDP/TCP) instead of the SITL;
+tests that need the simulator's truth are skipped then.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+
+def pytest_addoption(parser):
+    group = parser.getgroup("quadswarm")
+    group.addoption("--autopilot-endpoint", default=None, metavar="CONNECTION",
+                    help="fly the companion fixture against this MAVLink endpoint (real HIL) "
+                         "instead of the bundled SITL, e.g. udpin:0.0.0.0:14540 or /dev/ttyACM0")
+
+
+def free_port_base(span: int = 50) -> int:
+    """A base with free UDP/TCP ports at base, base+20 and base+40 (loopback)."""
+    for _ in range(200):
+        base = random.randrange(20000, 60000 - span)
+        socks = []
+        try:
+            for p in (base, base + 20, base + 40):
+                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
+                    s = socket.socket(socket.AF_INET, kind)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free loopback ports")
+
+
+def _wait_for(condition, timeout_s: float, what: str = "the condition", poll=None):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        value = condition()
+        if value:
+            return value
+        (poll or (lambda: time.sleep(0.01)))()
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def _mission_file(mission, tmp_path: Path) -> Path:
+    if isinstance(mission, dict):
+        path = tmp_path / f"mission_{len(list(tmp_path.glob('mission_*.yaml')))}.yaml"
+        path.write_text(yaml.safe_dump(mission), encoding="utf-8")
+        return path
+    return Path(mission)
+
+
+class SitlHandle:
+    """A SITL server running in a thread; ``server`` exposes the simulator's truth."""
+
+    def __init__(self, mission_path: Path, speed: float, lockstep: bool):
+        from companion.mission import load_mission
+        from sitl.mavlink_server import SitlServer
+        self.mission_path = mission_path
+        self.mission = load_mission(mission_path)
+        self.port_base = free_port_base()
+        self.server = SitlServer(self.mission, speed=speed, lockstep=lockstep,
+                                 offboard_port_base=self.port_base, local_port_base=self.port_base + 40,
+                                 log=lambda m: None)
+        self.server.mission_t0 = 0.0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.server.run, kwargs={"stop": self._stop.is_set},
+                                        daemon=True)
+        self._thread.start()
+
+    def endpoint(self, vehicle_id: str) -> str:
+        """The connection string a companion of this vehicle listens on."""
+        return f"udpin:127.0.0.1:{self.port_base + self.mission.vehicle(vehicle_id).index}"
+
+    def autopilot(self, vehicle_id: str):
+        return self.server.autopilots[self.mission.vehicle(vehicle_id).index]
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self.server.close()
+
+
+class CompanionHandle:
+    def __init__(self, mission_path: Path, vehicle_id: str, endpoint: str, log_path: Path, extra=()):
+        self.log_path = log_path
+        self._log = open(log_path, "w+", encoding="utf-8")
+        self.proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(mission_path),
+                                      "--vehicle", vehicle_id, "--mavlink", endpoint, *extra],
+                                     stdout=self._log, stderr=self._log)
+
+    def log(self) -> str:
+        self._log.flush()
+        return self.log_path.read_text(encoding="utf-8")
+
+    def stop(self, timeout_s: float = 10.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+        return self.proc.returncode
+
+
+@pytest.fixture
+def wait_for():
+    return _wait_for
+
+
+@pytest.fixture
+def sitl(request, tmp_path):
+    if request.config.getoption("--autopilot-endpoint"):
+        pytest.skip("--autopilot-endpoint given: the test flies a real autopilot, not the SITL")
+    handles = []
+
+    def start(mission, speed: float = 4.0, lockstep: bool = False) -> SitlHandle:
+        handle = SitlHandle(_mission_file(mission, tmp_path), speed, lockstep)
+        handles.append(handle)
+        return handle
+
+    yield start
+    for h in handles:
+        h.close()
+
+
+@pytest.fixture
+def companion(request, tmp_path):
+    external = request.config.getoption("--autopilot-endpoint")
+    handles = []
+
+    def start(mission, vehicle_id: str, endpoint: str | None = None, *extra) -> CompanionHandle:
+        path = _mission_file(mission, tmp_path)
+        target = external or endpoint
+        if target is None:
+            raise ValueError("give the endpoint (e.g. sitl_handle.endpoint(vehicle)) or --autopilot-endpoint")
+        handle = CompanionHandle(path, vehicle_id, target, tmp_path / f"companion_{vehicle_id}.log", extra)
+        handles.append(handle)
+        return handle
+
+    yield start
+    for h in handles:
+        h.stop()
+
+
+@pytest.fixture
+def swarm(request, tmp_path):
+    if request.config.getoption("--autopilot-endpoint"):
+        pytest.skip("--autopilot-endpoint given: whole SITL missions are not flown")
+
+    def run(mission, *args, timeout_s: float = 600.0) -> dict:
+        out = tmp_path / f"run_{len(list(tmp_path.glob('run_*')))}"
+        r = subprocess.run([sys.executable, "-m", "sitl", "run", str(_mission_file(mission, tmp_path)),
+                            "--out", str(out), "--port-base", str(free_port_base()), "--quiet", *args],
+                           capture_output=True, text=True, timeout=timeout_s)
+        summary_path = out / "summary.json"
+        if not summary_path.exists():
+            raise AssertionError(f"quadswarm run wrote no summary (exit {r.returncode}): {r.stderr[-2000:]}")
+        summary = json.loads(summary_path.read_text())
+        summary["_exit_code"], summary["_out"] = r.returncode, str(out)
+        return summary
+
+    return run
