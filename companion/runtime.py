@@ -107,6 +107,9 @@ class Companion:
         self.last_wrench = np.array([af.mass * 9.81, 0.0, 0.0, 0.0])
         self._pending: dict[int, float] = {}  # command -> autopilot time sent
         self._last_state_t = -1.0
+        self._stamps: list[float] = []
+        self._streams_checked = -1.0
+        self._said_slow = False
         self._arm_due = False
         self._rejoining = False
         self.exit_code = EXIT_DONE
@@ -123,12 +126,7 @@ class Companion:
         hb = self.link.wait_heartbeat(heartbeat_timeout_s)
         self.log(f"autopilot {hb.get_srcSystem()}/{hb.get_srcComponent()} found "
                  f"({'PX4' if hb.autopilot == 12 else 'ArduPilot' if hb.autopilot == 3 else hb.autopilot})")
-        if self.state_source == "odometry":
-            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, self.control_rate)
-        else:  # control is triggered by the attitude sample, with the latest position
-            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, self.control_rate)
-            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.control_rate)
-        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
+        self._request_streams()
         if self.profile.thrust_param:
             self.link.request_param(self.profile.thrust_param)
         while self.phase is not Phase.DONE:
@@ -168,6 +166,31 @@ class Companion:
             elif mtype == "STATUSTEXT":
                 self.log(f"autopilot says: {msg.text}")
         return self.exit_code
+
+    def _request_streams(self) -> None:
+        if self.state_source == "odometry":
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ODOMETRY, self.control_rate)
+        else:  # control is triggered by the attitude sample, with the latest position
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, self.control_rate)
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.control_rate)
+        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
+
+    def _check_stream_rate(self, t: float) -> None:
+        """Ask again, once per second of autopilot time, until the state stream runs
+        at the control rate (a lost SET_MESSAGE_INTERVAL must not leave us at 10 Hz)."""
+        stamps = self._stamps
+        stamps.append(t)
+        if len(stamps) > 50:
+            del stamps[0]
+        if t - self._streams_checked < 1.0 or len(stamps) < 5:
+            return
+        self._streams_checked = t
+        rate = (len(stamps) - 1) / max(stamps[-1] - stamps[0], 1e-9)
+        if rate < 0.7 * self.control_rate:
+            if not self._said_slow:
+                self.log(f"state stream at {rate:.0f} Hz, asked {self.control_rate:g} Hz: asking again")
+                self._said_slow = True
+            self._request_streams()
 
     def on_param(self, msg) -> None:
         name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
@@ -238,6 +261,7 @@ class Companion:
         if s.time_s <= self._last_state_t:
             return  # duplicate or reordered sample
         self._last_state_t = s.time_s
+        self._check_stream_rate(s.time_s)
         if self.first_state_t is None:
             self.first_state_t = s.time_s
         ms = int(round(s.time_s * 1000))

@@ -6,6 +6,9 @@ Fixtures
     ``companion``  start(mission, vehicle, endpoint=None) -> a companion process
     ``swarm``      run(mission, *args) -> summary dict of ``quadswarm run``
     ``wait_for``   wait_for(condition, timeout_s, what): poll with a deadline, never sleep-and-hope
+    ``mavlink_link`` start(sitl_handle, vehicle, Impairment(...)) -> a :class:`LinkProxy`
+                   between that vehicle's SITL endpoint and a companion; connect the
+                   companion to ``proxy_endpoint``
 
 ``mission`` is a path or an inline dict (the mission file's content).
 
@@ -77,15 +80,15 @@ def _mission_file(mission, tmp_path: Path) -> Path:
 class SitlHandle:
     """A SITL server running in a thread; ``server`` exposes the simulator's truth."""
 
-    def __init__(self, mission_path: Path, speed: float, lockstep: bool):
+    def __init__(self, mission_path: Path, speed: float, lockstep: bool, offboard_port_base=None):
         from companion.mission import load_mission
         from sitl.mavlink_server import SitlServer
         self.mission_path = mission_path
         self.mission = load_mission(mission_path)
         self.port_base = free_port_base()
         self.server = SitlServer(self.mission, speed=speed, lockstep=lockstep,
-                                 offboard_port_base=self.port_base, local_port_base=self.port_base + 40,
-                                 log=lambda m: None)
+                                 offboard_port_base=offboard_port_base or self.port_base,
+                                 local_port_base=self.port_base + 40, log=lambda m: None)
         self.server.mission_t0 = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.server.run, kwargs={"stop": self._stop.is_set},
@@ -140,8 +143,9 @@ def sitl(request, tmp_path):
         pytest.skip("--autopilot-endpoint given: the test flies a real autopilot, not the SITL")
     handles = []
 
-    def start(mission, speed: float = 4.0, lockstep: bool = False) -> SitlHandle:
-        handle = SitlHandle(_mission_file(mission, tmp_path), speed, lockstep)
+    def start(mission, speed: float = 4.0, lockstep: bool = False, send_to_port=None) -> SitlHandle:
+        """``send_to_port``: where vehicle 0's telemetry goes (a mavlink_link proxy), default its companion."""
+        handle = SitlHandle(_mission_file(mission, tmp_path), speed, lockstep, send_to_port)
         handles.append(handle)
         return handle
 
@@ -187,3 +191,21 @@ def swarm(request, tmp_path):
         return summary
 
     return run
+
+
+@pytest.fixture
+def mavlink_link():
+    """start(companion_port, Impairment) -> (LinkProxy, proxy_port): start the SITL with
+    ``send_to_port=proxy_port`` and the companion on ``udpin:127.0.0.1:<companion_port>``."""
+    from sitl.link_proxy import Impairment, LinkProxy
+    proxies = []
+
+    def start(companion_port: int, impairment: Impairment | None = None, seed: int = 0):
+        port = free_port_base()
+        proxy = LinkProxy(port, companion_port, impairment=impairment or Impairment(), seed=seed)
+        proxies.append(proxy)
+        return proxy, port
+
+    yield start
+    for p in proxies:
+        p.close()

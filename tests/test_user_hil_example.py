@@ -35,3 +35,21 @@ def test_my_whole_mission_passes(swarm):
     summary = swarm(HOVER)
     assert summary["_exit_code"] == 0, summary["failures"]
     assert summary["vehicles"]["Q1"]["final_error_m"] < 0.2
+
+
+def test_my_companion_rides_out_a_bad_link(sitl, companion, mavlink_link, wait_for):
+    """20 % loss, 10 +- 5 ms delay, 5 % duplicates on the link, then a 1.5 s blackout."""
+    from sitl.link_proxy import Impairment
+    from sitl.pytest_plugin import free_port_base
+    companion_port = free_port_base()
+    proxy, proxy_port = mavlink_link(companion_port, Impairment(drop=0.2, delay_s=0.01, jitter_s=0.005,
+                                                                duplicate=0.05))
+    sim = sitl(HOVER, speed=1.0, send_to_port=proxy_port)
+    companion(HOVER, "Q1", f"udpin:127.0.0.1:{companion_port}")
+    ap = sim.autopilot("Q1")
+    wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
+    wait_for(lambda: sim.server.x[0, 2] < -2.5, 30, "the climb")
+    assert proxy.counters.dropped > 10 and proxy.counters.duplicated > 0
+    proxy.blackout(1.5)  # longer than COM_OF_LOSS_T = 0.5 s: the autopilot fails safe
+    wait_for(lambda: ap.failsafe == "offboard", 5, "the offboard-loss failsafe")
+    assert ap.mode.name in ("HOLD", "LAND")
