@@ -53,3 +53,39 @@ def test_my_companion_rides_out_a_bad_link(sitl, companion, mavlink_link, wait_f
     proxy.blackout(1.5)  # longer than COM_OF_LOSS_T = 0.5 s: the autopilot fails safe
     wait_for(lambda: ap.failsafe == "offboard", 5, "the offboard-loss failsafe")
     assert ap.mode.name in ("HOLD", "LAND")
+
+
+def test_companion_keeps_flying_through_garbage_on_its_port(sitl, companion, wait_for):
+    """Random and mutated MAVLink frames sent to the companion's own port."""
+    import socket
+
+    import numpy as np
+
+    from companion.link.mavlink_codec import mavlink
+    sim = sitl(HOVER, speed=2.0)
+    comp = companion(HOVER, "Q1", sim.endpoint("Q1"), "--report", str(sim.mission_path.parent / "r.json"))
+    ap = sim.autopilot("Q1")
+    wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
+    port = int(sim.endpoint("Q1").rsplit(":", 1)[1])
+    rng = np.random.default_rng(7)
+    valid = mavlink.MAVLink_heartbeat_message(2, 12, 0x81, 6 << 16, 4, 3).pack(mavlink.MAVLink(None, 1, 1))
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for k in range(300):
+        if k % 2:
+            data = rng.bytes(int(rng.integers(1, 280)))
+        else:
+            b = bytearray(valid)
+            b[int(rng.integers(0, len(b)))] ^= 0xFF
+            data = bytes(b)
+        s.sendto(data, ("127.0.0.1", port))
+    s.settimeout(0.5)  # the companion answers its autopilot only, never the sender of garbage
+    with pytest.raises(socket.timeout):
+        s.recvfrom(65535)
+    s.close()
+    before = ap.setpoint.time
+    wait_for(lambda: ap.setpoint.time > before + 2.0, 20, "two more seconds of setpoints")
+    assert comp.proc.poll() is None and ap.mode.name == "OFFBOARD"
+    import json
+    comp.stop()
+    report = json.loads((sim.mission_path.parent / "r.json").read_text())
+    assert report["mavlink"]["rx_bad"] > 50

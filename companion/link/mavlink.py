@@ -8,6 +8,7 @@ offboard convention, e.g. ``udpin:127.0.0.1:14540``), ``udpout:HOST:PORT``,
 
 from __future__ import annotations
 
+import errno
 import time
 from dataclasses import dataclass, field
 
@@ -42,12 +43,34 @@ class MavlinkLink:
         except Exception as exc:  # noqa: BLE001 - pymavlink raises many kinds
             raise LinkError(f"cannot open MAVLink connection {connection!r}: {exc}") from None
         self.conn.mav.robust_parsing = True
+        self._pin_udp_peer()
         self.stats = LinkStats()
         self.target_system = 0
         self.target_component = 0
         self.last_heartbeat_wall: float | None = None
         self.heartbeat = None
         self._last_own_hb = 0.0
+
+    def _pin_udp_peer(self) -> None:
+        """pymavlink's udpin answers every address that ever sent it a datagram, garbage
+        included. Record the sender instead, and answer only the autopilot (pinned when a
+        valid autopilot message arrives, in :meth:`recv`)."""
+        self._sender = None
+        conn = self.conn
+        if not (isinstance(conn, mavutil.mavudp) and conn.udp_server):
+            return
+        port = conn.port
+
+        def recv(n=None):
+            try:
+                data, addr = port.recvfrom(65535)
+            except OSError as exc:
+                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                    return ""
+                raise
+            self._sender = addr
+            return data
+        conn.recv = recv
 
     def close(self) -> None:
         try:
@@ -72,6 +95,11 @@ class MavlinkLink:
             return None
         self.stats.rx_messages += 1
         self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
+        from_autopilot = (msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
+                          and self.target_system in (0, msg.get_srcSystem()))
+        if from_autopilot and self._sender is not None and self.conn.clients != {self._sender}:
+            self.conn.clients = {self._sender}  # answer the autopilot only
+            self.conn.clients_last_alive = {self._sender: time.time()}
         if mtype == "HEARTBEAT" and msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1 \
                 and msg.type != mavlink.MAV_TYPE_GCS:
             if self.target_system in (0, msg.get_srcSystem()):
