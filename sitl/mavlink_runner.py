@@ -83,7 +83,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     ids = mission.vehicle_ids
     procs = []
     if progress is not None:
-        server.on_event = lambda i, text: progress.event(server.mission_t, f"{ids[i]}: {text}")
+        server.on_event = lambda i, text: progress.event(
+            server.t if server.mission_t0 is None else server.mission_t, f"{ids[i]}: {text}")
     model = controller_model(mission)
     sim = spec.simulation
     ticks = int(round(sim.duration_s * sim.control_rate_hz))

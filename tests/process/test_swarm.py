@@ -373,9 +373,11 @@ def test_reconfiguration_survives_loss_and_latency(tmp_path):
                    {"type": "latency", "mean_s": 0.010, "jitter_s": 0.005}]
     d["controller"]["latency_s"] = 0.02  # the known part of the delay, for the prediction
     d["success"].update({"min_pair_distance_m": 8.5, "max_tilt_deg": None})  # 0.85 d
+    # the bad link slows the vehicles down (Q4 took 134-150+ s instead of 88 s): give them time
+    d["simulation"]["duration_s"] = 300.0
     path = tmp_path / "lossy.yaml"
     path.write_text(yaml.safe_dump(d))
-    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base(), timeout=600)
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base(), timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     s = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert all(v["final_error_m"] < 0.2 for v in s["vehicles"].values())
