@@ -27,6 +27,7 @@ from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
 
 EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 AUTOPILOT_LOSS_S = 3.0
+MAX_RATE_RAD_S = 10.0  # body-rate setpoints are clipped here (PX4's MC_*RATE_MAX are 3.8-7.5)
 
 
 class Phase(Enum):
@@ -112,6 +113,7 @@ class Companion:
         self._said_slow = False
         self._arm_due = False
         self._rejoining = False
+        self._said_nonfinite = self._said_clipped = False
         self.exit_code = EXIT_DONE
         self.thrust_ok = profile == "px4"
         # where the state comes from: ODOMETRY (PX4, the SITL) or ATTITUDE_QUATERNION +
@@ -286,7 +288,7 @@ class Companion:
                 self._send_command(mavlink.MAV_CMD_DO_SET_MODE,
                                    *self.profile.mode_params("hold" if self.mission.spec.end_action == "hold" else "land"))
             else:
-                rates, thrust = self.control_step(t, s)
+                rates, thrust = self._limited(*self.control_step(t, s))
                 self.link.send_rates(ms, rates, thrust, TYPE_MASK_BODY_RATES)
                 return
         # keep-alive (PX4 needs the stream before OFFBOARD): level; zero thrust on the
@@ -333,6 +335,22 @@ class Companion:
                 self._said_missing = True
             return True
         return False
+
+    def _limited(self, rates, thrust):
+        """Never send what an autopilot cannot take: rates within +-MAX_RATE_RAD_S, finite
+        values only (a diverging loop sends level rates at hover thrust and says so)."""
+        rates = np.asarray(rates, float)
+        if not (np.all(np.isfinite(rates)) and np.isfinite(thrust)):
+            if not self._said_nonfinite:
+                self.log("controller output not finite: sending level rates at hover thrust")
+                self._said_nonfinite = True
+            return np.zeros(3), self.model.mass * self.model.gravity / self.rate_model.max_thrust
+        clipped = np.clip(rates, -MAX_RATE_RAD_S, MAX_RATE_RAD_S)
+        if not self._said_clipped and np.any(clipped != rates):
+            self.log(f"rate setpoint beyond {MAX_RATE_RAD_S:g} rad/s clipped (first at |w| = "
+                     f"{np.abs(rates).max():.3g} rad/s)")
+            self._said_clipped = True
+        return clipped, float(thrust)
 
     def _command_params(self, cmd: int):
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:

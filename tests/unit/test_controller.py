@@ -133,3 +133,17 @@ def test_yaw_torque_holds_heading(model):
     assert tz > 0  # turn clockwise (positive yaw in NED) towards 30 deg
     tz = yaw_torque(model, YawGains(0.0, 4.0, 4.0), np.eye(3), np.array([0, 0, 1.0]))
     assert tz < 0  # damp a positive yaw rate
+
+
+def test_companion_never_sends_rates_an_autopilot_cannot_take():
+    from companion.mission import load_mission
+    from companion.runtime import MAX_RATE_RAD_S, Companion
+    from conftest import MISSIONS
+
+    class NoLink:  # the pure part under test needs no link
+        pass
+    comp = Companion(load_mission(MISSIONS / "paper_circle.yaml"), "Q1", NoLink(), log=lambda m: None)
+    rates, thrust = comp._limited(np.array([1e40, -3.0, 0.5]), 0.4)
+    assert np.allclose(rates, [MAX_RATE_RAD_S, -3.0, 0.5]) and thrust == 0.4
+    rates, thrust = comp._limited(np.array([np.nan, 0.0, 0.0]), 0.4)
+    assert np.all(rates == 0) and 0 < thrust < 1
