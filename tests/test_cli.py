@@ -78,14 +78,7 @@ def test_bad_mission_exits_2_without_traceback(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def _wait_for(condition, timeout_s, what):
-    import time
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if condition():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+from sitl.pytest_plugin import _wait_for  # noqa: E402
 
 
 @pytest.mark.slow

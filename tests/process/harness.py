@@ -1,46 +1,15 @@
 """Helpers for tests over real sockets on loopback: free ports, waits with deadlines, a pymavlink client."""
 
 import os
-import random
-import socket
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 
-def free_port_base(span: int = 50) -> int:
-    """A base port with ``span`` free UDP and TCP ports above it."""
-    for _ in range(200):
-        base = random.randrange(20000, 60000 - span)
-        try:
-            socks = []
-            for p in (base, base + 40):
-                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
-                    s = socket.socket(socket.AF_INET, kind)
-                    s.bind(("127.0.0.1", p))
-                    socks.append(s)
-            for s in socks:
-                s.close()
-            return base
-        except OSError:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free ports")
-
-
-def wait_for(condition, timeout_s: float, what: str, poll=None):
-    """Poll ``condition`` (calling ``poll`` between tries) until true or the deadline."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        if poll is not None:
-            poll()
-        else:
-            time.sleep(0.01)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+# one implementation of each, in the plugin users get too
+from sitl.pytest_plugin import _wait_for as wait_for  # noqa: E402,F401
+from sitl.pytest_plugin import free_port_base  # noqa: E402,F401
 
 
 class Client:
