@@ -32,6 +32,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the companion's link and peer counters to FILE (JSON) on exit")
     p.add_argument("--lockstep", action="store_true",
                    help="use peers' states of the same autopilot step (the SITL in lockstep)")
+    p.add_argument("--busy-wait", type=float, default=0.0, metavar="S",
+                   help="poll the link for up to S wall seconds before sleeping in select(): "
+                        "saves the ~50 us wake-up per message in lockstep, costs a core while "
+                        "waiting; use only when every process has a core (default 0)")
     z = p.add_argument_group("Zenoh peer sharing (multi-vehicle missions; defaults from the mission's zenoh section)")
     z.add_argument("--zenoh-mode", choices=["peer", "client"], default=None)
     z.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT",
@@ -69,7 +73,7 @@ def run(args) -> int:
                          args.set_guid_options, stop=lambda: bool(stopping),
                          heartbeat_timeout_s=args.heartbeat_timeout, zenoh_settings=settings,
                          lockstep=args.lockstep, report_path=args.report,
-                         state_source=args.state_source)
+                         state_source=args.state_source, busy_wait_s=args.busy_wait)
 
 
 def main(argv=None) -> int:

@@ -391,9 +391,10 @@ class Companion:
 def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                   profile: str = "px4", set_thrust_option: bool = False, stop=None,
                   heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
-                  report_path=None, state_source: str = "auto") -> int:
+                  report_path=None, state_source: str = "auto", busy_wait_s: float = 0.0) -> int:
     try:
-        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1)
+        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1,
+                           busy_wait_s=busy_wait_s)
     except LinkError as exc:
         print(f"companion {vehicle_id}: {exc}", file=sys.stderr)
         return EXIT_LINK

@@ -8,6 +8,7 @@ series and the summary cover ``duration_s`` from there.
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -23,6 +24,7 @@ from sitl.mavlink_server import SitlServer
 from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
 
 CONNECT_TIMEOUT_S = 30.0
+BUSY_WAIT_S = 0.002  # lockstep, when every process has a core: poll before sleeping
 ENGAGE_TIMEOUT_S = 30.0
 
 
@@ -31,13 +33,15 @@ class RunError(RuntimeError):
 
 
 def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int,
-           log_dir=None):
+           log_dir=None, busy_wait_s: float = 0.0):
     spec = mission.spec
     vid = mission.vehicles[index].id
     cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
            "--mavlink", f"udpin:{spec.sitl.bind_address}:{port}"]
     if lockstep:
         cmd.append("--lockstep")
+    if busy_wait_s > 0:
+        cmd += ["--busy-wait", f"{busy_wait_s:g}"]
     if report is not None:
         cmd += ["--report", str(report)]
     z = spec.zenoh
@@ -78,8 +82,12 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             key = load_key(spec.sitl.signing_key_file)
         except SigningKeyError as exc:
             raise RunError(str(exc)) from None
+    # Polling instead of sleeping saves a wake-up per message, but only pays while
+    # every process (the SITL and each companion) has a core of its own.
+    busy = BUSY_WAIT_S if lockstep and len(mission.vehicles) + 1 <= (os.cpu_count() or 1) else 0.0
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
-                        local_port_base=loc, log=log, tlog_dir=report_dir, signing_key=key)
+                        local_port_base=loc, log=log, tlog_dir=report_dir, signing_key=key,
+                        busy_wait_s=busy)
     ids = mission.vehicle_ids
     procs = []
     if progress is not None:
@@ -97,7 +105,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + 20
-        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir)
+        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
+                        busy)
                  for i in range(len(ids))]
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
@@ -125,18 +134,21 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 crashed.add(i)
                 log(f"fault: companion {ids[i]} killed at t={k / sim.control_rate_hz:.2f} s")
             _check_children(procs, ids, crashed)
-            _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
-            if k < ticks:
-                server.step()
-                _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
-            recorded = k
-            if progress is not None:
-                progress.update(k / sim.control_rate_hz, rec["p_o"][k], rec["p_d"][k])
-            if recorder is not None and k % log_every == 0:
-                recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS}
-                                | {"t": k / sim.control_rate_hz})
+
+            def record(k=k):  # the state of t_k, as the telemetry just sent reports it
+                _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
+                if progress is not None:
+                    progress.update(k / sim.control_rate_hz, rec["p_o"][k], rec["p_d"][k])
+                if recorder is not None and k % log_every == 0:
+                    recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS}
+                                    | {"t": k / sim.control_rate_hz})
             if k == ticks:
+                record()
+                recorded = k
                 break
+            server.step(while_waiting=record)
+            _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
+            recorded = k
             if not lockstep:
                 server._serve_until(wall_start + (server.t - t_start) / speed)
     except KeyboardInterrupt:

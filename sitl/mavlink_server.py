@@ -32,10 +32,9 @@ from companion.link.mavlink_codec import mavlink, new_codec
 from companion.link.signing import enable_signing
 from sitl.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
                             Params, Setpoint)
-from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.dynamics import initial_state, rotation_matrices
 from sitl.faults import FaultSchedule
-from sitl.mixer import Mixer
-from sitl.rate_loop import RateLoop, RateLoopGains
+from sitl.inner_loop import InnerLoop
 
 MAV_COMP_ID_AUTOPILOT1 = 1
 EARTH_RADIUS_M = 6378137.0
@@ -99,7 +98,8 @@ class SitlServer:
 
     def __init__(self, mission, speed: float = 1.0, lockstep: bool = False,
                  offboard_port_base: int | None = None, local_port_base: int | None = None,
-                 log=None, tlog_dir=None, signing_key: bytes | None = None):
+                 log=None, tlog_dir=None, signing_key: bytes | None = None, backend: str = "auto",
+                 busy_wait_s: float = 0.0):
         self.mission = mission
         sim, spec = mission.spec.simulation, mission.spec.sitl
         self.speed = float(speed)
@@ -111,9 +111,9 @@ class SitlServer:
         self.dt_phys = 1.0 / sim.physics_rate_hz
         af = mission.airframe
         self.airframe = af
-        self.dyn = QuadrotorDynamics(af, self.dt_phys, motor_lag=sim.motor_lag)
-        self.mixer = Mixer(af)
-        self.rate_loop = RateLoop(af.inertia, self.n, RateLoopGains())
+        self.inner = InnerLoop(af, self.dt_phys, self.substeps, self.n, motor_lag=sim.motor_lag,
+                               backend=backend)
+        self.mixer, self.rate_loop = self.inner.mixer, self.inner.rate_loop
         self.hold_model = controller_model(mission)
         self.hold_yaw = yaw_gains(mission)
         self.x = initial_state([v.start for v in mission.vehicles],
@@ -124,6 +124,7 @@ class SitlServer:
                            for _ in mission.vehicles]
         self.max_thrust = af.max_total_thrust
         self.lockstep_timeout = spec.lockstep_timeout_s
+        self.busy_wait_s = max(0.0, float(busy_wait_s))  # lockstep: poll this long before select()
         self.home = (spec.home_lat_deg, spec.home_lon_deg, spec.home_alt_m)
         self.tick = 0
         self.boot_wall = time.time()
@@ -190,14 +191,19 @@ class SitlServer:
                 target = wall0 + (self.t - t0) / self.speed
                 self._serve_until(target)
 
-    def step(self) -> None:
-        """One control tick: telemetry for t, inputs, logic, physics to t + dt."""
+    def step(self, while_waiting=None) -> None:
+        """One control tick: telemetry for t, inputs, logic, physics to t + dt.
+
+        ``while_waiting()`` runs once the telemetry is out, while the companions
+        compute their answers (recording the state of t costs no wall time there)."""
         for ep in self.endpoints:
             ep.lost_this_tick = False
             ep.await_ms = None
             self._release_delayed(ep)
         self.x_meas = self.faults.noisy(self.mission_t, self.x)
         self._send_telemetry()
+        if while_waiting is not None:
+            while_waiting()
         if self.lockstep:
             self._wait_for_answers()
         else:
@@ -240,25 +246,11 @@ class SitlServer:
             self.rate_loop.reset(i)
         active = np.zeros(n, bool)
         active[rate_rows] = True
-        all_rates = len(rate_rows) == n
-        idle = np.array(idle_rows, int)
-        x = self.x
+        idle = np.zeros(n, bool)
+        idle[idle_rows] = True
         tm = self.mission_t
-        force, efficiency = self.faults.force(tm), self.faults.rotor_efficiency(tm)
-        for _ in range(self.substeps):
-            if rate_rows:
-                tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt_phys, None if all_rates else active)
-                if all_rates:  # the common case: no fancy indexing in the physics loop
-                    wrench = np.column_stack([thrust, tau])
-                else:
-                    wrench = np.where(active[:, None], np.column_stack([thrust, tau]), fixed)
-            else:
-                wrench = fixed
-            rotors = self.mixer.rotor_speeds(wrench)
-            if idle.size:
-                rotors[idle] = 0.0
-            x = self.dyn.step(x, rotors, force, efficiency)
-        self.x = x
+        self.x, rotors = self.inner.tick(self.x, rate_sp, thrust, active, fixed, idle,
+                                         self.faults.force(tm), self.faults.rotor_efficiency(tm))
         self.last_wrench = self.mixer.wrench(rotors)
 
     def _hold_wrench(self, rows, outs, R) -> np.ndarray:
@@ -308,6 +300,7 @@ class SitlServer:
         """Lockstep: block until every connected companion has answered the state sample it
         was sent this tick (none sent, or a fault lost a frame: no wait)."""
         deadline = time.monotonic() + self.lockstep_timeout
+        spin_until = time.perf_counter() + self.busy_wait_s
         by_sock = {ep.sock: ep for ep in self.endpoints}
         while True:
             self._poll()
@@ -329,6 +322,8 @@ class SitlServer:
                     if now - (ep.companion_seen_wall or now) > 3.0:
                         ep.companion_seen_wall = None
                 return
+            if time.perf_counter() < spin_until:  # a sleeping process wakes ~50 us late
+                continue
             ready, _, _ = select.select([ep.sock for ep in waiting], [], [], min(deadline - now, 0.05))
             for s in ready:
                 self._drain(by_sock[s])

@@ -49,6 +49,9 @@ class RateLoop:
             acc = acc + g.d * (err - self.prev_error) / dt
         if g.ff.any():
             acc = acc + g.ff * rate_sp
-        self.prev_error = err
+        if active is None:
+            self.prev_error = err
+        else:  # inactive rows keep their (reset) loop state
+            self.prev_error[active] = err[active]
         Jw = self.inertia * omega
         return self.inertia * acc + cross(omega, Jw)

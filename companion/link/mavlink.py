@@ -35,7 +35,8 @@ class LinkStats:
 
 class MavlinkLink:
     def __init__(self, connection: str, baud: int = 57600, system_id: int = 1,
-                 component_id: int = COMPANION_COMPONENT):
+                 component_id: int = COMPANION_COMPONENT, busy_wait_s: float = 0.0):
+        self.busy_wait_s = max(0.0, float(busy_wait_s))
         try:
             self.conn = mavutil.mavlink_connection(connection, baud=baud, source_system=system_id,
                                                    source_component=component_id, autoreconnect=True,
@@ -83,7 +84,13 @@ class MavlinkLink:
         """The next message, or None after ``timeout`` wall seconds."""
         self.send_heartbeat_if_due()
         try:
-            msg = self.conn.recv_match(blocking=True, timeout=timeout)
+            msg = None
+            if self.busy_wait_s > 0:  # poll first: a sleeping process wakes ~50 us late
+                end = time.perf_counter() + min(self.busy_wait_s, timeout)
+                while msg is None and time.perf_counter() < end:
+                    msg = self.conn.recv_match(blocking=False)
+            if msg is None:
+                msg = self.conn.recv_match(blocking=True, timeout=timeout)
         except Exception:  # noqa: BLE001 - malformed input must never stop the loop
             self.stats.rx_bad += 1
             return None

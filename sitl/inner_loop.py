@@ -1,0 +1,90 @@
+"""The autopilot's inner loop for N vehicles over one control tick.
+
+Per physics step: body-rate PID (:mod:`sitl.rate_loop`) -> mixer
+(:mod:`sitl.mixer`) -> RK4 dynamics (:mod:`sitl.dynamics`). Two back ends
+compute the same thing: ``numpy`` (the readable reference) and ``compiled``
+(:mod:`sitl.kernels`, needs the optional numba). ``auto`` takes the compiled
+one when numba is installed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.model import Airframe
+from sitl import kernels
+from sitl.dynamics import QuadrotorDynamics
+from sitl.mixer import Mixer
+from sitl.rate_loop import RateLoop, RateLoopGains
+
+BACKENDS = ("auto", "numpy", "compiled", "python")
+
+
+class InnerLoop:
+    def __init__(self, airframe: Airframe, dt: float, substeps: int, n: int, motor_lag: bool = False,
+                 gains: RateLoopGains | None = None, backend: str = "auto"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, not {backend!r}")
+        if backend == "compiled" and kernels.rate_mode_tick_compiled is None:
+            raise ValueError("backend 'compiled' needs numba: pip install 'quadswarm[fast]'")
+        if backend == "auto":
+            backend = "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"
+        self.backend = backend  # "python" runs the kernel uncompiled (tests only: slow)
+        self.airframe = airframe
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self.n = n
+        self.dyn = QuadrotorDynamics(airframe, dt, motor_lag=motor_lag)
+        self.mixer = Mixer(airframe)
+        self.rate_loop = RateLoop(airframe.inertia, n, gains or RateLoopGains())
+        self._rotors = np.zeros((n, 4))
+        af = airframe
+        self._consts = (af.allocation.copy(), np.linalg.inv(af.allocation), af.rotor_speed_max ** 2,
+                        af.rotor_speed_max, 1.0 / af.mass, af.inertia.copy(), 1.0 / af.inertia,
+                        af.damping.copy(), self.dyn.gravity, 1.0 / af.motor_time_constant)
+
+    def tick(self, x, rate_sp, thrust, active, fixed, idle, force=None, efficiency=None):
+        """Advance ``x`` (N, 17) by ``substeps`` steps -> (new x, last rotor command (N, 4)).
+
+        ``active`` rows follow the body-rate setpoints ``rate_sp`` (N, 3) with thrust
+        ``thrust`` (N,) in N; the others take the ``fixed`` wrench (N, 4); ``idle``
+        rows get zero rotor speeds. ``force`` (N, 3) NED and ``efficiency`` (N, 4)
+        are the disturbance and rotor-degradation faults, or None.
+        """
+        if self.backend == "numpy":
+            return self._tick_numpy(x, rate_sp, thrust, active, fixed, idle, force, efficiency)
+        n = x.shape[0]
+        x = np.array(x, float, order="C")
+        force = np.zeros((n, 3)) if force is None else np.ascontiguousarray(np.broadcast_to(force, (n, 3)), float)
+        eff = np.ones((n, 4)) if efficiency is None else np.ascontiguousarray(np.broadcast_to(efficiency, (n, 4)), float)
+        g = self.rate_loop.gains
+        kernel = kernels.rate_mode_tick_compiled if self.backend == "compiled" else kernels.rate_mode_tick
+        rl = self.rate_loop
+        kernel(x, np.ascontiguousarray(rate_sp, float), np.ascontiguousarray(thrust, float),
+               np.ascontiguousarray(active, np.bool_), np.ascontiguousarray(fixed, float),
+               np.ascontiguousarray(idle, np.bool_), force, eff, rl.integral, rl.prev_error,
+               np.asarray(g.p, float), np.asarray(g.i, float), np.asarray(g.d, float),
+               np.asarray(g.ff, float), float(g.i_limit), self.dt, self.substeps,
+               self.dyn.motor_lag, self.dyn.ground, *self._consts, self._rotors)
+        return x, self._rotors.copy()
+
+    def _tick_numpy(self, x, rate_sp, thrust, active, fixed, idle, force, efficiency):
+        active = np.asarray(active, bool)
+        idle_rows = np.flatnonzero(idle)
+        all_rates = bool(active.all())
+        any_rates = bool(active.any())
+        rotors = None
+        for _ in range(self.substeps):
+            if any_rates:
+                tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt, None if all_rates else active)
+                if all_rates:  # the common case: no fancy indexing in the physics loop
+                    wrench = np.column_stack([thrust, tau])
+                else:
+                    wrench = np.where(active[:, None], np.column_stack([thrust, tau]), fixed)
+            else:
+                wrench = fixed
+            rotors = self.mixer.rotor_speeds(wrench)
+            if idle_rows.size:
+                rotors[idle_rows] = 0.0
+            x = self.dyn.step(x, rotors, force, efficiency)
+        return x, rotors
