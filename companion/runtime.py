@@ -444,8 +444,10 @@ def _write_report(path, comp: Companion, peers) -> None:
     """The companion's counters as JSON (the runner folds them into summary.json)."""
     import json
     import os
+    import resource
     report = {
         "phase": comp.phase.value,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,  # Linux: KiB
         "mavlink": {"rx_messages": comp.link.stats.rx_messages, "rx_bad": comp.link.stats.rx_bad,
                     "tx_setpoints": comp.link.stats.tx_setpoints, "tx_commands": comp.link.stats.tx_commands},
         "peers": None if peers is None else {

@@ -106,6 +106,17 @@ def build_parser() -> argparse.ArgumentParser:
                       help="a second run (e.g. the regular NSB, or the velocity-aware sphere) "
                            "compared in fig6 (minimum pair distance) and fig7")
 
+    bench = sub.add_parser("bench", help="measure speed and memory; print a table, write JSON",
+                           description="Physics step rate against RotorPy (extra 'bench'), batched "
+                                       "physics, the full stack in lockstep, the real-time vehicle "
+                                       "count with jitter, and memory. Asserts nothing.")
+    bench.add_argument("--quick", action="store_true",
+                       help="small sizes and short runs (under 2 minutes; what CI runs)")
+    bench.add_argument("--only", default="abcde", metavar="PARTS",
+                       help="which parts to run, e.g. 'ab' (default %(default)s)")
+    bench.add_argument("--out", type=Path, default=None, metavar="FILE",
+                       help="JSON file (default runs/bench-<UTC time>.json)")
+
     val = sub.add_parser("validate", help="check mission files and exit 0 if all are valid",
                          description="Validate mission files against the schema "
                                      "(companion/mission/schema.py); one line per bad file.")
@@ -125,9 +136,30 @@ def main(argv=None) -> int:
             return _sitl(args)
         if args.command == "plot":
             return _plot(args.run_dir, args.compare)
+        if args.command == "bench":
+            return _bench(args)
         return _run(args)
     except BrokenPipeError:
         return EXIT_FAILED
+
+
+def _bench(args) -> int:
+    from rich.console import Console
+
+    from sitl.bench import run_bench, table
+
+    if not args.only or set(args.only) - set("abcde"):
+        return _bad(f"quadswarm bench: --only: {args.only!r}: expected letters from 'abcde'")
+    out = args.out
+    if out is None:
+        stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+        out = Path("runs") / f"bench-{stamp}.json"
+    console = Console(stderr=True)
+    result = run_bench(quick=args.quick, parts=args.only, out_path=out,
+                       echo=lambda m: console.print(f"[dim]{m}[/dim]"))
+    Console().print(table(result))
+    print(f"written: {out}")
+    return EXIT_PASSED
 
 
 def _validate(args) -> int:
@@ -274,7 +306,7 @@ def _sitl(args) -> int:
     try:
         server = SitlServer(mission, speed=args.speed, lockstep=args.lockstep,
                             offboard_port_base=args.port_base,
-                            local_port_base=None if args.port_base is None else args.port_base + 40,
+                            local_port_base=None if args.port_base is None else args.port_base + max(40, len(mission.vehicles)),
                             signing_key=key)
     except OSError as exc:
         return _bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")

@@ -27,6 +27,11 @@ P, V, Q, W, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice
 STATE_SIZE = 17
 
 
+def lag_substeps(dt: float, motor_time_constant: float) -> int:
+    """RK4 sub-steps per physics step with motor lag: each at most 0.1 time constants."""
+    return max(1, int(np.ceil(dt / (0.1 * motor_time_constant) - 1e-9)))
+
+
 def initial_state(positions, headings=None, airframe: Airframe | None = None) -> np.ndarray:
     """Vehicles at rest and level at ``positions`` (N, 3), rotors stopped."""
     positions = np.atleast_2d(np.asarray(positions, float))
@@ -44,8 +49,8 @@ class QuadrotorDynamics:
 
     ``step(x, rotor_cmd, force_n=None)`` advances every row by ``dt``;
     ``rotor_cmd`` (N, 4) is clipped to 0..w_max. With ``motor_lag`` the rotor
-    speeds follow it as a first-order lag with the airframe's time constant,
-    otherwise they equal it. ``force_n`` is an optional external force in NED
+    speeds follow it as a first-order lag with the airframe's time constant
+    (solved exactly: RK4 takes them at its stage times), otherwise they equal it. ``force_n`` is an optional external force in NED
     (wind, gusts) held over the step.
     """
 
@@ -64,6 +69,12 @@ class QuadrotorDynamics:
         self._inv_inertia = 1.0 / airframe.inertia
         self._damping = airframe.damping
         self._inv_tau_m = 1.0 / airframe.motor_time_constant
+        # The thrust then changes on the motor time scale within a step: RK4 takes
+        # sub-steps of at most a tenth of it (4 at 2 ms for the 5 ms Hummingbird).
+        self.lag_substeps = lag_substeps(dt, airframe.motor_time_constant) if motor_lag else 1
+        h = dt / self.lag_substeps
+        self._lag_half = float(np.exp(-0.5 * h * self._inv_tau_m))  # exact first-order lag
+        self._lag_full = float(np.exp(-h * self._inv_tau_m))
         self._field = _PolynomialField(airframe, self.gravity)
 
     # -- the model -------------------------------------------------------
@@ -120,11 +131,30 @@ class QuadrotorDynamics:
                 body_acc = np.einsum("nji,nj->ni", rotation_matrices(x),
                                      np.asarray(force_n, float)) * self._inv_mass
                 f = self._vector_field(x, cmd, body_acc, eff)
-            k1 = f(x)
-            k2 = f(x + (0.5 * dt) * k1)
-            k3 = f(x + (0.5 * dt) * k2)
-            k4 = f(x + dt * k3)
-            x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            if self.motor_lag:  # the lag is linear: rotor speeds exact at the stage times
+                h = dt / self.lag_substeps
+                for _ in range(self.lag_substeps):
+                    r0 = x[:, ROTOR]
+                    r_mid = cmd + (r0 - cmd) * self._lag_half
+                    r_end = cmd + (r0 - cmd) * self._lag_full
+                    k1 = f(x)
+                    s = x + (0.5 * h) * k1
+                    s[:, ROTOR] = r_mid
+                    k2 = f(s)
+                    s = x + (0.5 * h) * k2
+                    s[:, ROTOR] = r_mid
+                    k3 = f(s)
+                    s = x + h * k3
+                    s[:, ROTOR] = r_end
+                    k4 = f(s)
+                    x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+                    x[:, ROTOR] = r_end
+            else:
+                k1 = f(x)
+                k2 = f(x + (0.5 * dt) * k1)
+                k3 = f(x + (0.5 * dt) * k2)
+                k4 = f(x + dt * k3)
+                x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
             if self.ground and x[:, 2].max() > 0.0:
                 self._ground_contact(x)
         # The model keeps |q| = 1 exactly and RK4 drifts from it by O(dt^5) per

@@ -65,7 +65,7 @@ class InnerLoop:
                np.ascontiguousarray(idle, np.bool_), force, eff, rl.integral, rl.prev_error,
                np.asarray(g.p, float), np.asarray(g.i, float), np.asarray(g.d, float),
                np.asarray(g.ff, float), float(g.i_limit), self.dt, self.substeps,
-               self.dyn.motor_lag, self.dyn.ground, *self._consts, self._rotors)
+               self.dyn.motor_lag, self.dyn.ground, *self._consts, self.dyn.lag_substeps, self._rotors)
         return x, self._rotors.copy()
 
     def _tick_numpy(self, x, rate_sp, thrust, active, fixed, idle, force, efficiency):

@@ -88,15 +88,44 @@ def _mix(wrench, inv_a, w2_max, out):
         out[j] = math.sqrt(min(max(out[j], 0.0), w2_max))
 
 
+def _rk4(xi, s, k1, k2, k3, k4, h, lag, r_mid, r_end, wrench, body_acc, cmd, alloc, e, inv_m, J,
+         inv_J, D, g, inv_tau):
+    """One RK4 step of h on the row ``xi`` in place (rotor columns set exactly with ``lag``)."""
+    _derivative(xi, wrench, body_acc, cmd, lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k1)
+    for c in range(17):
+        s[c] = xi[c] + (0.5 * h) * k1[c]
+    if lag:
+        for j in range(4):
+            s[13 + j] = r_mid[j]
+    _derivative(s, wrench, body_acc, cmd, lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k2)
+    for c in range(17):
+        s[c] = xi[c] + (0.5 * h) * k2[c]
+    if lag:
+        for j in range(4):
+            s[13 + j] = r_mid[j]
+    _derivative(s, wrench, body_acc, cmd, lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k3)
+    for c in range(17):
+        s[c] = xi[c] + h * k3[c]
+    if lag:
+        for j in range(4):
+            s[13 + j] = r_end[j]
+    _derivative(s, wrench, body_acc, cmd, lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k4)
+    for c in range(17):
+        xi[c] = xi[c] + (h / 6.0) * (k1[c] + 2.0 * (k2[c] + k3[c]) + k4[c])
+    if lag:
+        for j in range(4):
+            xi[13 + j] = r_end[j]
+
+
 def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral, prev_error,
                    gp, gi, gd, gff, i_limit, dt, substeps, motor_lag, ground, alloc, inv_a, w2_max,
-                   w_max, inv_m, J, inv_J, D, g, inv_tau, rotors_out):
+                   w_max, inv_m, J, inv_J, D, g, inv_tau, lag_steps, rotors_out):
     """Advance every row of ``x`` (N, 17) in place by ``substeps`` physics steps of ``dt``.
 
     Per step: the PID rate loop (rows with ``active``; else the ``fixed`` wrench),
     the mixer, zero rotors for ``idle`` rows, then one RK4 step with the rotor
     command, the NED ``force`` (N, 3) and the rotor ``eff`` (N, 4) held, ground
-    contact and a unit quaternion. ``integral``/``prev_error`` (N, 3) are the
+    contact and a unit quaternion; with ``motor_lag``, ``lag_steps`` RK4 sub-steps. ``integral``/``prev_error`` (N, 3) are the
     rate loop's state. The last rotor command is left in ``rotors_out`` (N, 4).
     """
     n = x.shape[0]
@@ -106,6 +135,9 @@ def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral
     cmd = np.empty(4)
     body_acc = np.empty(3)
     s = np.empty(17)
+    r_mid, r_end = np.empty(4), np.empty(4)
+    h = dt / lag_steps
+    lag_half, lag_full = math.exp(-0.5 * h * inv_tau), math.exp(-h * inv_tau)
     k1, k2, k3, k4 = np.empty(17), np.empty(17), np.empty(17), np.empty(17)
     for i in range(n):
         xi = x[i]
@@ -158,18 +190,16 @@ def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral
             body_acc[2] = 2.0 * (qx * qz + qw * qy) * fx + 2.0 * (qy * qz - qw * qx) * fy \
                 + (qw * qw - qx * qx - qy * qy + qz * qz) * fz
             e = eff[i]
-            _derivative(xi, wrench, body_acc, cmd, motor_lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k1)
-            for c in range(17):
-                s[c] = xi[c] + (0.5 * dt) * k1[c]
-            _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k2)
-            for c in range(17):
-                s[c] = xi[c] + (0.5 * dt) * k2[c]
-            _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k3)
-            for c in range(17):
-                s[c] = xi[c] + dt * k3[c]
-            _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, e, inv_m, J, inv_J, D, g, inv_tau, k4)
-            for c in range(17):
-                xi[c] = xi[c] + (dt / 6.0) * (k1[c] + 2.0 * (k2[c] + k3[c]) + k4[c])
+            if motor_lag:  # rotor speeds exact at the stage times (the lag is linear)
+                for _ in range(lag_steps):
+                    for j in range(4):
+                        r_mid[j] = cmd[j] + (xi[13 + j] - cmd[j]) * lag_half
+                        r_end[j] = cmd[j] + (xi[13 + j] - cmd[j]) * lag_full
+                    _rk4(xi, s, k1, k2, k3, k4, h, True, r_mid, r_end, wrench, body_acc, cmd, alloc, e,
+                         inv_m, J, inv_J, D, g, inv_tau)
+            else:
+                _rk4(xi, s, k1, k2, k3, k4, dt, False, r_mid, r_end, wrench, body_acc, cmd, alloc, e,
+                     inv_m, J, inv_J, D, g, inv_tau)
             if ground and xi[2] > 0.0:  # stops at z = 0, level, at its heading
                 qw, qx, qy, qz = xi[6], xi[7], xi[8], xi[9]
                 yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
@@ -187,6 +217,7 @@ if numba is not None:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _derivative = _jit(_derivative)
     _mix = _jit(_mix)
+    _rk4 = _jit(_rk4)
     rate_mode_tick_compiled = _jit(rate_mode_tick)
 else:
     rate_mode_tick_compiled = None

@@ -70,11 +70,11 @@ def _check_children(procs, ids, expected=()) -> None:
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
                 port_base: int | None = None, log=None, report_dir=None,
-                progress=None) -> tuple[RunResult, dict]:
+                progress=None, on_server=None) -> tuple[RunResult, dict]:
     log = log or (lambda m: print(m, file=sys.stderr))
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
-    loc = spec.sitl.local_port_base if port_base is None else port_base + 40
+    loc = spec.sitl.local_port_base if port_base is None else port_base + max(40, len(mission.vehicles))
     key = None
     if spec.sitl.signing_key_file is not None:
         from companion.link.signing import SigningKeyError, load_key
@@ -88,6 +88,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
                         local_port_base=loc, log=log, tlog_dir=report_dir, signing_key=key,
                         busy_wait_s=busy)
+    if on_server is not None:  # e.g. to attach a TickTiming (bench)
+        on_server(server)
     ids = mission.vehicle_ids
     procs = []
     if progress is not None:

@@ -93,6 +93,26 @@ class Endpoint:
     in_queue: list = field(default_factory=list)  # (release time, seq, message)
 
 
+class TickTiming:
+    """Wall-clock instants of each tick's telemetry and of each vehicle's answer to it."""
+
+    def __init__(self, n: int):
+        self.tick_wall: dict[int, float] = {}  # time_boot_ms -> wall time the state went out
+        self.latency: list[list[float]] = [[] for _ in range(n)]  # state out -> setpoint in, s
+        self.arrivals: list[list[float]] = [[] for _ in range(n)]  # setpoint arrival wall times
+        self.recording = True
+
+    def on_tick(self, stamp_ms: int, wall: float) -> None:
+        if self.recording:
+            self.tick_wall[stamp_ms] = wall
+
+    def on_answer(self, i: int, stamp_ms: int, wall: float) -> None:
+        sent = self.tick_wall.get(stamp_ms)
+        if self.recording and sent is not None:
+            self.latency[i].append(wall - sent)
+            self.arrivals[i].append(wall)
+
+
 class SitlServer:
     """All vehicles of a mission behind their MAVLink endpoints."""
 
@@ -151,6 +171,7 @@ class SitlServer:
             for ep, v in zip(self.endpoints, mission.vehicles):
                 ep.tlog = open(f"{tlog_dir}/{v.id}.tlog", "wb")
         self.on_tick = None  # optional callback(server) after each tick (recording)
+        self.timing: TickTiming | None = None  # wall-clock timing of ticks and answers (bench)
         self.on_event = None  # optional callback(vehicle index, text) for each STATUSTEXT
         self._seq = 0  # tie-breaker for the latency queues
 
@@ -201,6 +222,8 @@ class SitlServer:
             ep.await_ms = None
             self._release_delayed(ep)
         self.x_meas = self.faults.noisy(self.mission_t, self.x)
+        if self.timing is not None:
+            self.timing.on_tick(self.time_boot_ms, time.perf_counter())
         self._send_telemetry()
         if while_waiting is not None:
             while_waiting()
@@ -444,6 +467,8 @@ class SitlServer:
             return
         ep.counters.rx_setpoints += 1
         ep.answered_ms = max(ep.answered_ms, int(msg.time_boot_ms))
+        if self.timing is not None:
+            self.timing.on_answer(ep.index, int(msg.time_boot_ms), time.perf_counter())
         self.autopilots[ep.index].on_setpoint(
             Setpoint(self.t, rates if rates_used else None, None if rates_used else q,
                      min(max(thrust, 0.0), 1.0)))

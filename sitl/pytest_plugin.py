@@ -20,8 +20,6 @@ tests that need the simulator's truth are skipped then.
 from __future__ import annotations
 
 import json
-import random
-import socket
 import subprocess
 import sys
 import threading
@@ -31,32 +29,14 @@ from pathlib import Path
 import pytest
 import yaml
 
+from sitl.ports import free_port_base  # noqa: F401  (re-exported for tests)
+
 
 def pytest_addoption(parser):
     group = parser.getgroup("quadswarm")
     group.addoption("--autopilot-endpoint", default=None, metavar="CONNECTION",
                     help="fly the companion fixture against this MAVLink endpoint (real HIL) "
                          "instead of the bundled SITL, e.g. udpin:0.0.0.0:14540 or /dev/ttyACM0")
-
-
-def free_port_base(span: int = 50) -> int:
-    """A base with free UDP/TCP ports at base, base+20 and base+40 (loopback)."""
-    for _ in range(200):
-        base = random.randrange(20000, 60000 - span)
-        socks = []
-        try:
-            for p in (base, base + 20, base + 40):
-                for kind in (socket.SOCK_DGRAM, socket.SOCK_STREAM):
-                    s = socket.socket(socket.AF_INET, kind)
-                    socks.append(s)
-                    s.bind(("127.0.0.1", p))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free loopback ports")
 
 
 def _wait_for(condition, timeout_s: float, what: str = "the condition", poll=None):

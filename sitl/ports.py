@@ -1,0 +1,29 @@
+"""Free loopback ports for runs side by side (tests, benchmarks)."""
+
+from __future__ import annotations
+
+import random
+import socket
+
+
+def free_port_base(vehicles: int = 1) -> int:
+    """A base for ``quadswarm run --port-base``: free loopback ports for each vehicle i
+    at base+i (MAVLink, UDP), base+20+i (Zenoh, TCP) and base+max(40, n)+i (UDP)."""
+    local = max(40, vehicles)
+    for _ in range(200):
+        base = random.randrange(20000, 60000 - local - vehicles)
+        socks = []
+        try:
+            for i in range(vehicles):
+                for p, kind in ((base + i, socket.SOCK_DGRAM), (base + 20 + i, socket.SOCK_STREAM),
+                                (base + local + i, socket.SOCK_DGRAM)):
+                    s = socket.socket(socket.AF_INET, kind)
+                    socks.append(s)
+                    s.bind(("127.0.0.1", p))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free loopback ports")
