@@ -440,14 +440,32 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
             _write_report(report_path, comp, peers)
 
 
+def _memory_mb() -> dict:
+    """Peak resident set (VmHWM; getrusage's ru_maxrss would include the parent's size
+    at fork), and at exit the proportional (PSS: shared pages split among the processes
+    using them) and unique (USS) sets, in MB; empty where /proc is missing (not Linux)."""
+    out = {}
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    out["peak_rss_mb"] = int(line.split()[1]) / 1024.0
+        with open("/proc/self/smaps_rollup", encoding="ascii") as f:
+            kb = {line.split(":")[0]: int(line.split()[1]) for line in f if line.endswith("kB\n")}
+        out["pss_mb"] = kb.get("Pss", 0) / 1024.0
+        out["uss_mb"] = (kb.get("Private_Clean", 0) + kb.get("Private_Dirty", 0)) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    return out
+
+
 def _write_report(path, comp: Companion, peers) -> None:
     """The companion's counters as JSON (the runner folds them into summary.json)."""
     import json
     import os
-    import resource
     report = {
         "phase": comp.phase.value,
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,  # Linux: KiB
+        **_memory_mb(),
         "mavlink": {"rx_messages": comp.link.stats.rx_messages, "rx_bad": comp.link.stats.rx_bad,
                     "tx_setpoints": comp.link.stats.tx_setpoints, "tx_commands": comp.link.stats.tx_commands},
         "peers": None if peers is None else {

@@ -202,8 +202,9 @@ def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
     result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=1.0,
                                 port_base=free_port_base(len(mission.vehicles)), log=lambda m: None,
                                 report_dir=run_dir, on_server=attach)
-    rss = [c["companion"].get("peak_rss_mb") for c in links.values() if "companion" in c]
-    return mission, result, holder["server"], [r for r in rss if r is not None]
+    mem = [{k: c["companion"][k] for k in ("peak_rss_mb", "pss_mb", "uss_mb") if k in c["companion"]}
+           | {"vehicles": len(mission.vehicles)} for c in links.values() if "companion" in c]
+    return mission, result, holder["server"], mem
 
 
 def bench_full_stack(quick: bool, tmp: Path) -> dict:
@@ -221,7 +222,7 @@ def bench_full_stack(quick: bool, tmp: Path) -> dict:
                      "wall_time_s": result.wall_time_s,
                      "real_time_factor": result.sim_time_s / result.wall_time_s,
                      "lockstep_timeouts": timeouts})
-    return {"first_seconds_of_each_mission": duration, "rows": rows, "companion_peak_rss_mb": rss}
+    return {"first_seconds_of_each_mission": duration, "rows": rows, "companion_memory": rss}
 
 
 def _timing_figures(server, dt: float) -> dict:
@@ -229,20 +230,21 @@ def _timing_figures(server, dt: float) -> dict:
     tim = server.timing
     ticks = sorted(w for ms, w in tim.tick_wall.items() if ms >= t0_ms)
     walls = np.array(ticks)
-    jit, lat, act, answered = [], [], [], 0
+    jit, lat, act, answered, late = [], [], [], 0, 0
     for i in range(len(tim.latency)):
-        arr = np.array(tim.arrivals[i])
-        keep = arr >= walls[0] if walls.size else arr > 0
-        arr = arr[keep]
-        answered += arr.size
-        lat += list(np.array(tim.latency[i])[keep])
+        stamps = np.array(tim.stamps[i], int)
+        keep = stamps >= t0_ms  # answers to the mission's ticks
+        arr = np.array(tim.arrivals[i])[keep]
+        li = np.array(tim.latency[i])[keep]
+        answered += len(set(stamps[keep].tolist()))
+        late += int(np.sum(li > dt))  # arrived after the next tick had begun
+        lat += list(li)
         if arr.size > 1:
             jit += list(np.abs(np.diff(arr) - dt))
         nxt = np.searchsorted(walls, arr)  # the next tick's physics applies the setpoint
         ok = nxt < walls.size
         act += list(walls[nxt[ok]] - arr[ok])
-    expected = max(1, (walls.size - 1) * len(tim.latency))
-    late = sum(int(np.sum(np.array(t) > dt)) for t in tim.latency)
+    expected = max(1, walls.size * len(tim.latency))
 
     def pct(v, q):
         return float(np.percentile(v, q) * 1e3) if len(v) else None
@@ -274,7 +276,7 @@ def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
             break  # larger swarms only do worse
     return {"criterion": "p99 control-period jitter <= 2 ms and >= 99% of ticks answered",
             "seconds_each": duration, "rows": rows, "largest_count_holding_100hz": best,
-            "companion_peak_rss_mb": rss}
+            "companion_memory": rss}
 
 
 def sitl_memory_per_vehicle() -> dict:
@@ -320,10 +322,19 @@ def run_bench(quick: bool = False, parts: str = "abcde", out_path: Path | None =
             echo("(d) real time ...")
             result["d_realtime"] = bench_realtime(quick, tmp)
         if "e" in parts:
-            rss = result.get("c_full_stack", {}).get("companion_peak_rss_mb", []) \
-                + result.get("d_realtime", {}).get("companion_peak_rss_mb", [])
-            result["e_memory"] = {"companion_peak_rss_mb_max": max(rss) if rss else None,
-                                  "companion_peak_rss_mb_median": float(np.median(rss)) if rss else None,
+            mem = result.get("c_full_stack", {}).get("companion_memory", []) \
+                + result.get("d_realtime", {}).get("companion_memory", [])
+            if not mem:  # (e) alone: one 4-vehicle lockstep run
+                mem = _run_stack(_resolved(MISSIONS / "paper_reconfiguration.yaml", 2.0), tmp, True)[3]
+
+            def stat(key, fn):
+                vals = [m[key] for m in mem if key in m]
+                return float(fn(vals)) if vals else None
+            result["e_memory"] = {"companion_peak_rss_mb_max": stat("peak_rss_mb", max),
+                                  "companion_peak_rss_mb_median": stat("peak_rss_mb", np.median),
+                                  "companion_pss_mb_median": stat("pss_mb", np.median),
+                                  "companion_uss_mb_median": stat("uss_mb", np.median),
+                                  "companions_measured": len(mem),
                                   "bench_process_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                                   **sitl_memory_per_vehicle()}
     if out_path is not None:
@@ -377,5 +388,7 @@ def table(result: dict):
     e = result.get("e_memory")
     if e:
         t.add_row("(e) companion peak RSS, max", f(e["companion_peak_rss_mb_max"], "{:.1f} MB"), "<= 60 MB")
+        t.add_row("(e) companion PSS / USS at exit, median",
+                  f"{f(e['companion_pss_mb_median'], '{:.1f}')} / {f(e['companion_uss_mb_median'], '{:.1f}')} MB", "")
         t.add_row("(e) SITL per vehicle (heap)", f(e["sitl_kb_per_vehicle"], "{:.1f} kB"), "")
     return t

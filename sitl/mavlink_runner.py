@@ -64,7 +64,8 @@ def _check_children(procs, ids, expected=()) -> None:
         if i in expected:  # killed by a companion_crash fault
             continue
         code = p.poll()
-        if code is not None:
+        # 0: its mission is complete (in real time its clock may start a tick before ours)
+        if code is not None and code != 0:
             raise RunError(f"companion {vid} exited with code {code} (see its log, companion_{vid}.log)")
 
 
@@ -104,6 +105,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     recorded = -1
     interrupted = False
     wall0 = time.perf_counter()
+    wall_end = None
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + 20
@@ -147,6 +149,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             if k == ticks:
                 record()
                 recorded = k
+                wall_end = time.perf_counter()  # shutting the companions down is not flight time
                 break
             server.step(while_waiting=record)
             _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
@@ -168,7 +171,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
         server.close()
         if recorder is not None:
             recorder.close()
-    wall = time.perf_counter() - (wall_start if recorded >= 0 else wall0)
+    wall = (wall_end or time.perf_counter()) - (wall_start if recorded >= 0 else wall0)
     series = {f: v[: recorded + 1] for f, v in rec.items()}
     series["t"] = np.arange(recorded + 1) / sim.control_rate_hz
     fill_derived(series, mission.obstacles)

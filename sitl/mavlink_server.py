@@ -100,6 +100,7 @@ class TickTiming:
         self.tick_wall: dict[int, float] = {}  # time_boot_ms -> wall time the state went out
         self.latency: list[list[float]] = [[] for _ in range(n)]  # state out -> setpoint in, s
         self.arrivals: list[list[float]] = [[] for _ in range(n)]  # setpoint arrival wall times
+        self.stamps: list[list[int]] = [[] for _ in range(n)]  # the time_boot_ms each answers
         self.recording = True
 
     def on_tick(self, stamp_ms: int, wall: float) -> None:
@@ -111,6 +112,7 @@ class TickTiming:
         if self.recording and sent is not None:
             self.latency[i].append(wall - sent)
             self.arrivals[i].append(wall)
+            self.stamps[i].append(stamp_ms)
 
 
 class SitlServer:

@@ -5,6 +5,9 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MAVLINK20", "1")
+# mavutil would load the ardupilotmega dialect (~18 MB more per process); the
+# common set has every message the companion uses. Set MAVLINK_DIALECT to override.
+os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 

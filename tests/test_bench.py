@@ -1,0 +1,31 @@
+"""`quadswarm bench --quick` runs end to end and reports every figure (no speed asserts)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.slow
+def test_quick_bench_reports_every_figure(tmp_path):
+    out = tmp_path / "bench.json"
+    r = subprocess.run([sys.executable, "-m", "sitl.cli", "bench", "--quick", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "quadswarm bench (quick)" in r.stdout
+    res = json.loads(out.read_text())
+    a = res["a_single"]
+    assert a["numpy"]["steps_per_s"] > 0 and a["numpy"]["max_position_error_m"] < 1e-6
+    if res["compiled_backend"]:  # the compiled kernel flies the same manoeuvre
+        assert abs(a["compiled"]["max_position_error_m"] - a["numpy"]["max_position_error_m"]) < 1e-9
+    if a.get("rotorpy") is not None:
+        assert a["rotorpy"]["steps_per_s"] > 0 and a["speedup_vs_rotorpy"] > 0
+    assert [row["vehicles"] for row in res["b_batched"]["rows"]] == [1, 10, 100, 1000]
+    for row in res["c_full_stack"]["rows"]:
+        assert row["sim_time_s"] > 0 and row["real_time_factor"] > 0
+    rows = res["d_realtime"]["rows"]
+    assert rows and all(0.0 < row["answered_fraction"] <= 1.0 for row in rows)
+    assert rows[0]["jitter_p99_ms"] is not None
+    e = res["e_memory"]
+    assert e["companion_peak_rss_mb_max"] > 10 and e["companions_measured"] >= 5
