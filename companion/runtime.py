@@ -89,8 +89,12 @@ class Companion:
         self.peer_wait_timeouts = 0
         # Lost or late frames mean a peer may never publish this step: then the freshest
         # state is used, as in real time (a wait could only end in a timeout).
-        self._link_faults = any(f.type in ("packet_loss", "latency", "link_blackout", "companion_crash")
-                                for f in mission.spec.faults)
+        self._link_faults = any(f.type in ("packet_loss", "latency", "link_blackout", "companion_crash",
+                                           "zenoh_partition") for f in mission.spec.faults)
+        # zenoh_partition windows of this vehicle (mission time): no peer states either way
+        self._partitions = [(f.start_s, f.end_s) for f in mission.spec.faults
+                            if f.type == "zenoh_partition" and (not f.vehicles or vehicle_id in f.vehicles)]
+        self._partitioned = False
         self.peer_ages: list[float] = []  # real time: own time - peer's stamp of the data used, s
         self._said_missing = False
         sim = mission.spec.simulation
@@ -301,11 +305,17 @@ class Companion:
         if self.peers is None:
             return
         m = self.model
-        R = quat_to_rotation(s.attitude)
-        time_us = int(round(s.time_s * 1e6))
-        self.peers.publish(time_us, displaced_point(m, s.position, R),
-                           displaced_point_velocity(m, R, s.velocity_body, s.rates))
+        partitioned = self._partition_at(s.time_s)
+        if partitioned != self._partitioned:
+            self._partitioned = partitioned
+            self.log(f"fault: zenoh partition {'begins' if partitioned else 'ends'} at mission "
+                     f"t={s.time_s - self.t0:.2f} s")
         table = self.peers.table
+        time_us = int(round(s.time_s * 1e6))
+        if not partitioned:
+            R = quat_to_rotation(s.attitude)
+            self.peers.publish(time_us, displaced_point(m, s.position, R),
+                               displaced_point_velocity(m, R, s.velocity_body, s.rates))
         if self.lockstep and not self._link_faults:  # use the peers' states of this same step
             def have_all():
                 return all(pid in table.peers and table.peers[pid].state.time_us >= time_us
@@ -318,12 +328,19 @@ class Companion:
                              f"{self.mission.spec.zenoh.lockstep_timeout_s:g} s wall "
                              f"(count {self.peer_wait_timeouts})")
         else:  # real time: the freshest state; its age (same time base assumed) is logged
-            self.peers.pump(s.time_s)
+            self.peers.pump(s.time_s, partitioned)
             for rec in table.peers.values():
                 self.peer_ages.append(s.time_s - rec.state.time_us * 1e-6)
+        table.note_status_changes(s.time_s)
         for kind, pid in table.events:
             self.log(f"peer {pid}: {kind}")
         table.events.clear()
+
+    def _partition_at(self, now: float) -> bool:
+        if self.t0 is None or not self._partitions:
+            return False
+        t = now - self.t0 + 1e-9  # autopilot stamps are whole milliseconds
+        return any(t >= a and (b is None or t < b) for a, b in self._partitions)
 
     def _peers_ready(self, now: float) -> bool:
         """Before engaging, wait (up to 20 s of autopilot time) for every mission peer."""

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+PROCESS_FAULTS = ("link_blackout", "packet_loss", "latency", "companion_crash", "zenoh_partition")
 
 _EPILOG = """\
 examples:
@@ -214,6 +215,11 @@ def _run(args) -> int:
         mission = load_mission(args.mission)
     except MissionError as exc:
         return _bad(str(exc))
+    if args.transport == "inproc":  # these need a link and companion processes
+        for i, f in enumerate(mission.spec.faults):
+            if f.type in PROCESS_FAULTS:
+                return _bad(f"{args.mission}: faults[{i}].type: {f.type!r} needs --transport mavlink "
+                            f"(there is no link or companion process in-process)")
     out = _prepare_out(args, mission.spec.name)
     (out / "mission.yaml").write_text(
         f"# {args.mission} as run, every default filled in\n"

@@ -2,8 +2,9 @@
 
 Dynamics faults (``wind``, ``gust``, ``rotor_degradation``) and
 ``telemetry_noise`` act under every transport; link faults
-(``link_blackout``, ``packet_loss``) and ``companion_crash`` need the MAVLink
-transport, where a link and a companion process exist.
+(``link_blackout``, ``packet_loss``, ``latency``), ``companion_crash`` and
+``zenoh_partition`` (applied by the companions) need the MAVLink transport,
+where a link and companion processes exist.
 """
 
 from __future__ import annotations

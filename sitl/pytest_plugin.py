@@ -6,6 +6,8 @@ Fixtures
     ``companion``  start(mission, vehicle, endpoint=None) -> a companion process
     ``swarm``      run(mission, *args) -> summary dict of ``quadswarm run``
     ``wait_for``   wait_for(condition, timeout_s, what): poll with a deadline, never sleep-and-hope
+    ``zenoh_partition`` cut(mission, vehicle, start_s, end_s) -> mission with that vehicle
+                   cut off from its peers' states over Zenoh for the window
     ``mavlink_link`` start(sitl_handle, vehicle, Impairment(...)) -> a :class:`LinkProxy`
                    between that vehicle's SITL endpoint and a companion; connect the
                    companion to ``proxy_endpoint``
@@ -19,6 +21,7 @@ tests that need the simulator's truth are skipped then.
 
 from __future__ import annotations
 
+import copy
 import json
 import subprocess
 import sys
@@ -171,6 +174,22 @@ def swarm(request, tmp_path):
         return summary
 
     return run
+
+
+@pytest.fixture
+def zenoh_partition():
+    """cut(mission, vehicle, start_s, end_s=None) -> the mission as a dict with a
+    ``zenoh_partition`` fault: from start_s to end_s of mission time, that vehicle's
+    companion neither sends nor receives peer states. Fly it with ``swarm``."""
+    def cut(mission, vehicle: str, start_s: float, end_s: float | None = None) -> dict:
+        data = copy.deepcopy(mission) if isinstance(mission, dict) else \
+            yaml.safe_load(Path(mission).read_text(encoding="utf-8"))
+        fault = {"type": "zenoh_partition", "vehicles": [vehicle], "start_s": float(start_s)}
+        if end_s is not None:
+            fault["end_s"] = float(end_s)
+        data.setdefault("faults", []).append(fault)
+        return data
+    return cut
 
 
 @pytest.fixture

@@ -104,3 +104,13 @@ def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
     assert 0 < s["sim_time_s"] < 150
     rows = (out / "Q1.csv").read_text().splitlines()
     assert len(rows) > 100 and all(len(r.split(",")) == len(COLUMNS) for r in rows)
+
+
+def test_process_faults_are_refused_in_process(tmp_path):
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["faults"] = [{"type": "wind", "force_n": [0.1, 0, 0]}, {"type": "zenoh_partition", "vehicles": ["Q2"]}]
+    path = tmp_path / "partition.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", path, "--transport", "inproc", "--out", tmp_path / "out")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "faults[1].type: 'zenoh_partition' needs --transport mavlink" in r.stderr

@@ -89,3 +89,35 @@ def test_companion_keeps_flying_through_garbage_on_its_port(sitl, companion, wai
     comp.stop()
     report = json.loads((sim.mission_path.parent / "r.json").read_text())
     assert report["mavlink"]["rx_bad"] > 50
+
+
+TRIO = {
+    "name": "my_partition_test",
+    "frame": "ned",
+    "swarm": "partition_example",
+    "vehicles": [{"id": f"Q{i + 1}", "start": [30.0 * i, 0.0, 0.0], "goal": [30.0 * i, 3.0, -4.0]}
+                 for i in range(3)],
+    "nsb": {"mode": "saturated", "d_m": 5.0},
+    "zenoh": {"stale_after_s": 0.5, "peer_timeout_s": 2.0},
+    "simulation": {"duration_s": 25.0},
+    "success": {"goal_tolerance_m": 0.3},
+}
+
+
+def test_my_swarm_rides_out_a_zenoh_partition(swarm, zenoh_partition):
+    """Q2 is cut off from 3 s to 8 s: its peers see it go stale, then lost, then fresh
+    again (and it sees the same of them); the mission still passes."""
+    summary = swarm(zenoh_partition(TRIO, "Q2", 3.0, 8.0))
+    assert summary["_exit_code"] == 0, summary["failures"]
+    logs = {vid: open(f"{summary['_out']}/companion_{vid}.log").read() for vid in ("Q1", "Q2", "Q3")}
+    for other in ("Q1", "Q3"):  # as the peer policy documents: stale, then lost, then back
+        log = logs[other]
+        i, j, k = log.find("peer Q2: stale"), log.find("peer Q2: lost"), log.find("peer Q2: fresh")
+        assert 0 <= i < j < k, log[-1500:]
+        assert "peer Q1: lost" not in log and "peer Q3: lost" not in log
+    assert "zenoh partition begins at mission t=3.00 s" in logs["Q2"]
+    assert "zenoh partition ends at mission t=8.00 s" in logs["Q2"]
+    assert "peer Q1: lost" in logs["Q2"] and "peer Q3: lost" in logs["Q2"]
+    dropped = summary["links"]["Q2"]["companion"]["peers"]["dropped"]
+    assert dropped.get("partition", 0) > 0  # what it was not allowed to hear, counted
+    assert "partition" not in summary["links"]["Q1"]["companion"]["peers"]["dropped"]

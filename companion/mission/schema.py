@@ -254,8 +254,14 @@ class CrashFault(_Fault):
     type: Literal["companion_crash"]
 
 
+class PartitionFault(_Fault):
+    """The vehicle's companion neither sends nor receives peer states over Zenoh
+    (applied by the companion; its liveliness token stays declared)."""
+    type: Literal["zenoh_partition"]
+
+
 FaultSpec = Annotated[WindFault | GustFault | RotorFault | NoiseFault | BlackoutFault | LossFault
-                      | LatencyFault | CrashFault,
+                      | LatencyFault | CrashFault | PartitionFault,
                       Field(discriminator="type")]
 
 

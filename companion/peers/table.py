@@ -40,6 +40,7 @@ class PeerTable:
     alive: set = field(default_factory=set)
     dropped: dict[str, int] = field(default_factory=dict)
     events: list = field(default_factory=list)  # (kind, peer id) for the log
+    _status: dict = field(default_factory=dict)  # last status reported per peer
 
     def _drop(self, reason: str) -> None:
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
@@ -95,6 +96,18 @@ class PeerTable:
         if age > self.lost_after_s:
             return "lost"
         return "fresh" if age <= self.stale_after_s else "stale"
+
+    def note_status_changes(self, now: float) -> None:
+        """Log (in ``events``) each peer's change between fresh, stale and lost."""
+        for pid in sorted(self.peers):
+            status = self.status(pid, now)
+            if self._status.get(pid, "fresh") != status:
+                self.events.append((status, pid))
+            self._status[pid] = status
+
+    def drop_partitioned(self) -> None:
+        """A sample that a zenoh_partition fault keeps from this companion."""
+        self._drop("partition")
 
     def states_at(self, time_us: int) -> set:
         """Peers whose latest sample carries exactly this time stamp (lockstep)."""

@@ -87,13 +87,16 @@ class ZenohPeers:
         self._seq += 1
         self._pub.put(encode(self.table.own_id, self._seq, time_us, position, velocity))
 
-    def pump(self, now: float) -> None:
+    def pump(self, now: float, partitioned: bool = False) -> None:
+        """Apply queued samples; with ``partitioned`` (a fault), state samples are dropped."""
         while True:
             with self._cond:
                 if not self._queue:
                     return
                 kind, peer, data = self._queue.popleft()
-            if kind == "state":
+            if kind == "state" and partitioned:
+                self.table.drop_partitioned()
+            elif kind == "state":
                 self.table.on_payload(peer, data, now)
             else:
                 self.table.on_token(peer, data)

@@ -1,5 +1,7 @@
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from companion.peers.codec import SIZE, PayloadError, decode, encode
 from companion.peers.table import PeerTable
@@ -53,3 +55,34 @@ def test_stale_peer_is_avoided_with_a_growing_margin_then_dropped():
     assert ids == ["Q2"] and rad2[0] > rad[0]
     pos, rad, ids, _ = t.avoidance_set(13.5, d=10.0)
     assert ids == [] and t.status("Q2", 13.5) == "lost"
+
+
+def test_status_changes_are_logged_once_each():
+    t = PeerTable("Q1", stale_after_s=0.5, lost_after_s=3.0)
+    t.on_payload("Q2", encode("Q2", 1, 1_000_000, [5, 0, 0], [0, 0, 0]), 1.0)
+    for now in (1.1, 1.4, 1.6, 2.0, 4.1, 5.0):  # fresh, fresh, stale, stale, lost, lost
+        t.note_status_changes(now)
+    assert t.events == [("stale", "Q2"), ("lost", "Q2")]
+    t.on_payload("Q2", encode("Q2", 2, 5_000_000, [5, 0, 0], [0, 0, 0]), 5.0)
+    t.note_status_changes(5.01)
+    assert t.events[-1] == ("fresh", "Q2")
+    t.drop_partitioned()
+    assert t.dropped == {"partition": 1}
+
+
+_valid = encode("Q2", 3, 4_000_000, [1.0, 2.0, -3.0], [0.1, 0.0, 0.0])
+
+
+@settings(max_examples=300, deadline=None)
+@given(key_id=st.text(max_size=20), payload=st.one_of(
+    st.binary(max_size=200),  # random bytes on the state key
+    st.tuples(st.integers(0, SIZE - 1), st.integers(0, 255)).map(  # one byte of a valid one changed
+        lambda m: _valid[:m[0]] + bytes([m[1]]) + _valid[m[0] + 1:])))
+def test_any_bytes_on_a_state_key_are_decoded_or_counted(key_id, payload):
+    t = PeerTable("Q1")
+    state = t.on_payload(key_id, payload, 1.0)
+    if state is None:  # dropped: counted once, under a reason, nothing stored
+        assert sum(t.dropped.values()) == (0 if key_id == "Q1" else 1) and key_id not in t.peers
+    else:  # accepted: it claims this key's vehicle and carries finite numbers
+        assert state.vehicle_id == key_id and t.peers[key_id].state is state
+        assert np.all(np.isfinite(state.position)) and np.all(np.isfinite(state.velocity))
