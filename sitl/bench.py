@@ -202,6 +202,8 @@ def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
     result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=1.0,
                                 port_base=free_port_base(len(mission.vehicles)), log=lambda m: None,
                                 report_dir=run_dir, on_server=attach)
+    if result.interrupted:  # Ctrl-C reached the run: stop the bench too
+        raise KeyboardInterrupt
     mem = [{k: c["companion"][k] for k in ("peak_rss_mb", "pss_mb", "uss_mb") if k in c["companion"]}
            | {"vehicles": len(mission.vehicles)} for c in links.values() if "companion" in c]
     return mission, result, holder["server"], mem
@@ -307,42 +309,49 @@ def run_bench(quick: bool = False, parts: str = "abcde", out_path: Path | None =
     result = {"date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
               "quick": quick, "cpus": os.cpu_count(),
               "compiled_backend": kernels.rate_mode_tick_compiled is not None}
-    with tempfile.TemporaryDirectory(prefix="quadswarm-bench-") as tmpdir:
-        tmp = Path(tmpdir)
-        if "a" in parts:
-            echo("(a) one vehicle against RotorPy ...")
-            result["a_single"] = bench_single(airframe, quick)
-        if "b" in parts:
-            echo("(b) batched physics ...")
-            result["b_batched"] = bench_batched(airframe, quick)
-        if "c" in parts:
-            echo("(c) full stack in lockstep ...")
-            result["c_full_stack"] = bench_full_stack(quick, tmp)
-        if "d" in parts:
-            echo("(d) real time ...")
-            result["d_realtime"] = bench_realtime(quick, tmp)
-        if "e" in parts:
-            mem = result.get("c_full_stack", {}).get("companion_memory", []) \
-                + result.get("d_realtime", {}).get("companion_memory", [])
-            if not mem:  # (e) alone: one 4-vehicle lockstep run
-                mem = _run_stack(_resolved(MISSIONS / "paper_reconfiguration.yaml", 2.0), tmp, True)[3]
 
-            def stat(key, fn):
-                vals = [m[key] for m in mem if key in m]
-                return float(fn(vals)) if vals else None
-            result["e_memory"] = {"companion_peak_rss_mb_max": stat("peak_rss_mb", max),
-                                  "companion_peak_rss_mb_median": stat("peak_rss_mb", np.median),
-                                  "companion_pss_mb_median": stat("pss_mb", np.median),
-                                  "companion_uss_mb_median": stat("uss_mb", np.median),
-                                  "companions_measured": len(mem),
-                                  "bench_process_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-                                  **sitl_memory_per_vehicle()}
-    if out_path is not None:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        tmp_path = out_path.with_suffix(out_path.suffix + ".tmp")
-        tmp_path.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
-        os.replace(tmp_path, out_path)
+    def save():  # after every part: an interrupted or failed bench keeps what it measured
+        if out_path is not None:
+            out_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp_path = out_path.with_suffix(out_path.suffix + ".tmp")
+            tmp_path.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp_path, out_path)
+
+    steps = [("a", "a_single", "(a) one vehicle against RotorPy", lambda tmp: bench_single(airframe, quick)),
+             ("b", "b_batched", "(b) batched physics", lambda tmp: bench_batched(airframe, quick)),
+             ("c", "c_full_stack", "(c) full stack in lockstep", lambda tmp: bench_full_stack(quick, tmp)),
+             ("d", "d_realtime", "(d) real time", lambda tmp: bench_realtime(quick, tmp)),
+             ("e", "e_memory", "(e) memory", lambda tmp: _memory(result, tmp))]
+    try:
+        with tempfile.TemporaryDirectory(prefix="quadswarm-bench-") as tmpdir:
+            for letter, key, title, fn in steps:
+                if letter in parts:
+                    echo(f"{title} ...")
+                    result[key] = fn(Path(tmpdir))
+                    save()
+    except KeyboardInterrupt:
+        result["interrupted"] = True
+        save()
+        raise
     return result
+
+
+def _memory(result: dict, tmp: Path) -> dict:
+    mem = result.get("c_full_stack", {}).get("companion_memory", []) \
+        + result.get("d_realtime", {}).get("companion_memory", [])
+    if not mem:  # (e) alone: one 4-vehicle lockstep run
+        mem = _run_stack(_resolved(MISSIONS / "paper_reconfiguration.yaml", 2.0), tmp, True)[3]
+
+    def stat(key, fn):
+        vals = [m[key] for m in mem if key in m]
+        return float(fn(vals)) if vals else None
+    return {"companion_peak_rss_mb_max": stat("peak_rss_mb", max),
+            "companion_peak_rss_mb_median": stat("peak_rss_mb", np.median),
+            "companion_pss_mb_median": stat("pss_mb", np.median),
+            "companion_uss_mb_median": stat("uss_mb", np.median),
+            "companions_measured": len(mem),
+            "bench_process_peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            **sitl_memory_per_vehicle()}
 
 
 def table(result: dict):

@@ -156,8 +156,12 @@ def _bench(args) -> int:
         stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
         out = Path("runs") / f"bench-{stamp}.json"
     console = Console(stderr=True)
-    result = run_bench(quick=args.quick, parts=args.only, out_path=out,
-                       echo=lambda m: console.print(f"[dim]{m}[/dim]"))
+    try:
+        result = run_bench(quick=args.quick, parts=args.only, out_path=out,
+                           echo=lambda m: console.print(f"[dim]{m}[/dim]"))
+    except KeyboardInterrupt:
+        print(f"quadswarm bench: interrupted; the parts measured so far are in {out}", file=sys.stderr)
+        return EXIT_FAILED
     Console().print(table(result))
     print(f"written: {out}")
     return EXIT_PASSED
