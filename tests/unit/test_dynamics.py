@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -125,3 +127,22 @@ def test_motor_lag_is_first_order(airframe):
     tau = airframe.motor_time_constant
     x = dyn.advance(x, np.full((1, 4), 1000.0), int(round(tau / dyn.dt)))
     assert x[0, 13] == pytest.approx(1000.0 * (1 - np.exp(-1)), rel=1e-6)
+
+
+def test_motor_lag_is_exact_for_the_rotors_and_fourth_order_for_the_body(airframe):
+    """The lag is solved exactly at the RK4 stage times: rotor speeds match the
+    closed form, and the rigid body still converges at fourth order."""
+    from sitl.dynamics import lag_substeps
+    assert lag_substeps(0.002, 0.005) == 4 and lag_substeps(0.0005, 0.005) == 1
+    x0 = initial_state([[0, 0, -100]])
+    x0[0, 13:17] = 400.0
+    cmd = np.array([[500.0, 480.0, 520.0, 470.0]])
+    dyn = QuadrotorDynamics(airframe, 0.002, motor_lag=True, ground=False)
+    out = dyn.advance(x0, cmd, 10)
+    tau = airframe.motor_time_constant
+    assert np.allclose(out[0, 13:17], cmd[0] + (400.0 - cmd[0]) * np.exp(-0.02 / tau), rtol=0, atol=1e-9)
+    slow = dataclasses.replace(airframe, motor_time_constant=0.2)  # one sub-step at these dt
+    ref = _run(QuadrotorDynamics(slow, 0.0005, motor_lag=True, ground=False), x0, cmd, 0.4)
+    errors = [np.abs(_run(QuadrotorDynamics(slow, dt, motor_lag=True, ground=False), x0, cmd, 0.4)
+                     [0, :13] - ref[0, :13]).max() for dt in (0.02, 0.01)]
+    assert 12.0 < errors[0] / errors[1] < 20.0, errors
