@@ -258,7 +258,9 @@ def _run(args) -> int:
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
                                                          "transport": args.transport, "failures": [str(exc)]})
                 return EXIT_FAILED
-            extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters}
+            from sitl import kernels
+            extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
+                     "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
     summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted,
                         extra)
     write_json_atomic(out / "summary.json", summary)

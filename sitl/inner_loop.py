@@ -42,6 +42,21 @@ class InnerLoop:
         self._consts = (af.allocation.copy(), np.linalg.inv(af.allocation), af.rotor_speed_max ** 2,
                         af.rotor_speed_max, 1.0 / af.mass, af.inertia.copy(), 1.0 / af.inertia,
                         af.damping.copy(), self.dyn.gravity, 1.0 / af.motor_time_constant)
+        if self.backend == "compiled":
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) now, before any endpoint is served:
+        the first compilation takes seconds, longer than a companion waits for a heartbeat."""
+        x = np.zeros((1, 17))
+        x[0, 6] = 1.0
+        g = self.rate_loop.gains
+        kernels.rate_mode_tick_compiled(
+            x, np.zeros((1, 3)), np.zeros(1), np.ones(1, np.bool_), np.zeros((1, 4)), np.zeros(1, np.bool_),
+            np.zeros((1, 3)), np.ones((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)),
+            np.asarray(g.p, float), np.asarray(g.i, float), np.asarray(g.d, float), np.asarray(g.ff, float),
+            float(g.i_limit), self.dt, 1, self.dyn.motor_lag, self.dyn.ground, *self._consts,
+            self.dyn.lag_substeps, np.zeros((1, 4)))
 
     def tick(self, x, rate_sp, thrust, active, fixed, idle, force=None, efficiency=None):
         """Advance ``x`` (N, 17) by ``substeps`` steps -> (new x, last rotor command (N, 4)).
