@@ -21,6 +21,13 @@ def quadswarm(*args, timeout=120):
                           text=True, timeout=timeout)
 
 
+def _as_in_a_terminal():
+    """Ctrl-C as in a foreground terminal: a shell's background job (how CI or a
+    script may start pytest) has SIGINT ignored, and children inherit that."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def short_mission(tmp_path, **success):
     d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
     d["simulation"]["duration_s"] = 3.0
@@ -89,7 +96,8 @@ def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "run",
                              str(MISSIONS / "paper_reconfiguration.yaml"), "--transport", "inproc",
                              "--out", str(out), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_as_in_a_terminal)
     try:
         csv = out / "Q1.csv"
         _wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 100, 60, "logged rows")

@@ -232,7 +232,8 @@ def test_sigint_stops_a_mavlink_mission_cleanly(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "run", str(MISSIONS / "paper_reconfiguration.yaml"),
                              "--out", str(out), "--port-base", str(base), "--quiet"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as in a terminal
     try:
         csv = out / "Q1.csv"
         wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 60, 90, "logged rows")
