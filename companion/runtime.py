@@ -438,6 +438,8 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
             return EXIT_LINK
     comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
                      peers=peers, lockstep=lockstep, state_source=state_source)
+    import gc
+    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
     try:
         return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
     except LinkError as exc:

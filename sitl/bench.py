@@ -230,12 +230,15 @@ def bench_full_stack(quick: bool, tmp: Path) -> dict:
 def _timing_figures(server, dt: float) -> dict:
     t0_ms = int(round(server.mission_t0 * 1000)) if server.mission_t0 is not None else 0
     tim = server.timing
-    ticks = sorted(w for ms, w in tim.tick_wall.items() if ms >= t0_ms)
+    # the window: mission start to 0.5 s before its end (a companion whose clock started a
+    # few ticks early has switched to hold by then; its unanswered last ticks are not a miss)
+    t1_ms = max(tim.tick_wall) - 500 if tim.tick_wall else 0
+    ticks = sorted(w for ms, w in tim.tick_wall.items() if t0_ms <= ms <= t1_ms)
     walls = np.array(ticks)
     jit, lat, act, answered, late = [], [], [], 0, 0
     for i in range(len(tim.latency)):
         stamps = np.array(tim.stamps[i], int)
-        keep = stamps >= t0_ms  # answers to the mission's ticks
+        keep = (stamps >= t0_ms) & (stamps <= t1_ms)  # answers to the window's ticks
         arr = np.array(tim.arrivals[i])[keep]
         li = np.array(tim.latency[i])[keep]
         answered += len(set(stamps[keep].tolist()))
@@ -261,7 +264,7 @@ def _timing_figures(server, dt: float) -> dict:
 
 def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
     counts = counts or ((1, 2) if quick else (1, 2, 4, 8, 16, 24, 32))
-    duration = 3.0 if quick else 6.0
+    duration = 3.0 if quick else 10.0
     rows, rss, best = [], [], 0
     for n in counts:
         spec = _grid_spec(n, duration)

@@ -8,6 +8,7 @@ series and the summary cover ``duration_s`` from there.
 
 from __future__ import annotations
 
+import gc
 import os
 import subprocess
 import sys
@@ -128,6 +129,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 server._serve_until(wall0 + server.t / speed)
         t_start = server.t
         server.mission_t0 = t_start
+        gc.freeze()  # start-up objects leave the collector: shorter pauses in the tick loop
         crashes = server.faults.crashes()
         crashed = set()
         wall_start = time.perf_counter()
