@@ -58,9 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     clock.add_argument("--speed", type=float, default=None, metavar="N",
                        help="mavlink: free-running clock at N times real time instead of lockstep")
     run.add_argument("--port-base", type=int, default=None, metavar="PORT",
-                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+40+i, "
-                          "Zenoh peers listen on PORT+20+i (default: the mission's sitl and zenoh "
-                          "sections: 14540 / 14580 / 7450)")
+                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+L+i with "
+                          "L = max(40, vehicles), Zenoh peers listen on PORT+20+i (TCP) (default: "
+                          "the mission's sitl and zenoh sections: 14540 / 14580 / 7450)")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory; default: a new runs/<mission>-<UTC time>/. "
                           "An existing non-empty DIR is refused unless --overwrite")
@@ -85,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="advance only when each connected companion has answered the latest telemetry")
     sitl.add_argument("--duration", type=float, default=None, metavar="S",
                       help="stop after S seconds of autopilot time (default: run until Ctrl-C)")
-    sitl.add_argument("--port-base", type=int, default=None, metavar="PORT")
+    sitl.add_argument("--port-base", type=int, default=None, metavar="PORT",
+                      help="offboard ports PORT+i, sending from PORT+max(40, vehicles)+i "
+                           "(default: the mission's sitl section, 14540 / 14580)")
 
     from companion.cli import add_arguments as companion_arguments
     comp = sub.add_parser("companion", help="fly one vehicle of a mission through a MAVLink endpoint",
