@@ -57,8 +57,12 @@ def skew(w: np.ndarray) -> np.ndarray:
 
 def cross(a, b) -> np.ndarray:
     """a x b over the last axis; a few times faster than np.cross on small batches."""
-    S = skew(a)
+    a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if a.ndim == 1 and b.ndim == 1:  # one vector each (the companion's case): plain floats
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    S = skew(a)
     if b.ndim == 1:
         return S @ b
     return (S @ b[..., None])[..., 0]

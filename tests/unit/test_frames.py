@@ -32,6 +32,10 @@ def test_skew_and_cross_match_numpy(rng):
     assert np.allclose(cross(a, b), np.cross(a, b), atol=1e-14)
     assert np.allclose(cross(a, b[0]), np.cross(a, b[0]), atol=1e-14)
     assert np.allclose(skew(a[0]) @ b[0], np.cross(a[0], b[0]))
+    for i in range(7):  # the single-vector fast path, and mixed shapes
+        assert np.allclose(cross(a[i], b[i]), np.cross(a[i], b[i]), rtol=0, atol=1e-14)
+        assert np.allclose(cross(list(a[i]), b[i]), np.cross(a[i], b[i]), rtol=0, atol=1e-14)
+    assert np.allclose(cross(a[0], b), np.cross(a[0], b), atol=1e-14)
 
 
 def test_quaternion_rate_matrix_is_half_q_times_omega(rng):
