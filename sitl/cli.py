@@ -240,6 +240,11 @@ def _run(args) -> int:
         print(f"running {mission.spec.name} ({len(mission.vehicles)} vehicle(s), "
               f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
               file=sys.stderr)
+        if args.transport == "mavlink":
+            from sitl import kernels
+            if kernels.rate_mode_tick_compiled is None:
+                print("physics: the numpy path (numba is not installed; pip install -e '.[fast]' "
+                      "for the compiled kernel, several times faster)", file=sys.stderr)
     extra = {}
     from sitl.progress import RunProgress
     progress = RunProgress(mission, enabled=not quiet)
