@@ -24,6 +24,7 @@ from companion.frames import quat_to_rotation
 from companion.link.mavlink import LinkError, MavlinkLink
 from companion.link.mavlink_codec import mavlink
 from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
+from companion.mission.schema import PROCESS_FAULT_TYPES
 
 EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 AUTOPILOT_LOSS_S = 3.0
@@ -89,8 +90,7 @@ class Companion:
         self.peer_wait_timeouts = 0
         # Lost or late frames mean a peer may never publish this step: then the freshest
         # state is used, as in real time (a wait could only end in a timeout).
-        self._link_faults = any(f.type in ("packet_loss", "latency", "link_blackout", "companion_crash",
-                                           "zenoh_partition") for f in mission.spec.faults)
+        self._link_faults = any(f.type in PROCESS_FAULT_TYPES for f in mission.spec.faults)
         # zenoh_partition windows of this vehicle (mission time): no peer states either way
         self._partitions = [(f.start_s, f.end_s) for f in mission.spec.faults
                             if f.type == "zenoh_partition" and (not f.vehicles or vehicle_id in f.vehicles)]

@@ -46,12 +46,18 @@ def _manoeuvre(t: float, hover_n: float):
     return rates, hover_n * (1.0 + 0.15 * np.sin(2.5 * t))
 
 
-def _ours(airframe, steps: int, backend: str):
-    """Our inner loop at DT, one call per step (as RotorPy's step) -> (steps/s, positions)."""
+def _hovering(airframe):
+    """(hover thrust N, the state: 10 m up, level, rotors at hover speed)."""
     hover = airframe.mass * 9.81
-    loop = InnerLoop(airframe, DT, 1, 1, motor_lag=True, backend=backend)
     x = initial_state([[0.0, 0.0, -10.0]])
     x[:, 13:17] = np.sqrt(hover / airframe.thrust_coefficients.sum())
+    return hover, x
+
+
+def _ours(airframe, steps: int, backend: str):
+    """Our inner loop at DT, one call per step (as RotorPy's step) -> (steps/s, positions)."""
+    hover, x = _hovering(airframe)
+    loop = InnerLoop(airframe, DT, 1, 1, motor_lag=True, backend=backend)
     active, idle, fixed = np.ones(1, bool), np.zeros(1, bool), np.zeros((1, 4))
     cmds = [_manoeuvre(k * DT, hover) for k in range(steps)]
     path = np.empty((steps, 3))
@@ -64,11 +70,9 @@ def _ours(airframe, steps: int, backend: str):
 
 def _ours_reference(airframe, steps: int, fine: int = 100):
     """The same manoeuvre, command held per DT step, integrated with DT/fine RK4 steps."""
-    hover = airframe.mass * 9.81
+    hover, x = _hovering(airframe)
     loop = InnerLoop(airframe, DT, 1, 1, motor_lag=True, backend="numpy")
     dyn = QuadrotorDynamics(airframe, DT / fine, motor_lag=True)
-    x = initial_state([[0.0, 0.0, -10.0]])
-    x[:, 13:17] = np.sqrt(hover / airframe.thrust_coefficients.sum())
     path = np.empty((steps, 3))
     for k in range(steps):
         rates, thrust = _manoeuvre(k * DT, hover)

@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 EXIT_PASSED, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-PROCESS_FAULTS = ("link_blackout", "packet_loss", "latency", "companion_crash", "zenoh_partition")
 
 _EPILOG = """\
 examples:
@@ -222,8 +221,9 @@ def _run(args) -> int:
     except MissionError as exc:
         return _bad(str(exc))
     if args.transport == "inproc":  # these need a link and companion processes
+        from companion.mission.schema import PROCESS_FAULT_TYPES
         for i, f in enumerate(mission.spec.faults):
-            if f.type in PROCESS_FAULTS:
+            if f.type in PROCESS_FAULT_TYPES:
                 return _bad(f"{args.mission}: faults[{i}].type: {f.type!r} needs --transport mavlink "
                             f"(there is no link or companion process in-process)")
     out = _prepare_out(args, mission.spec.name)
@@ -310,6 +310,7 @@ def _sigterm_as_interrupt():
 def _sitl(args) -> int:
     from companion.mission import MissionError, load_mission
     from sitl.mavlink_server import SitlServer
+    from sitl.ports import local_port_offset
 
     try:
         mission = load_mission(args.mission)
@@ -325,7 +326,8 @@ def _sitl(args) -> int:
     try:
         server = SitlServer(mission, speed=args.speed, lockstep=args.lockstep,
                             offboard_port_base=args.port_base,
-                            local_port_base=None if args.port_base is None else args.port_base + max(40, len(mission.vehicles)),
+                            local_port_base=None if args.port_base is None else
+                            args.port_base + local_port_offset(len(mission.vehicles)),
                             signing_key=key)
     except OSError as exc:
         return _bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")

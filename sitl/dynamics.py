@@ -131,30 +131,9 @@ class QuadrotorDynamics:
                 body_acc = np.einsum("nji,nj->ni", rotation_matrices(x),
                                      np.asarray(force_n, float)) * self._inv_mass
                 f = self._vector_field(x, cmd, body_acc, eff)
-            if self.motor_lag:  # the lag is linear: rotor speeds exact at the stage times
-                h = dt / self.lag_substeps
-                for _ in range(self.lag_substeps):
-                    r0 = x[:, ROTOR]
-                    r_mid = cmd + (r0 - cmd) * self._lag_half
-                    r_end = cmd + (r0 - cmd) * self._lag_full
-                    k1 = f(x)
-                    s = x + (0.5 * h) * k1
-                    s[:, ROTOR] = r_mid
-                    k2 = f(s)
-                    s = x + (0.5 * h) * k2
-                    s[:, ROTOR] = r_mid
-                    k3 = f(s)
-                    s = x + h * k3
-                    s[:, ROTOR] = r_end
-                    k4 = f(s)
-                    x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-                    x[:, ROTOR] = r_end
-            else:
-                k1 = f(x)
-                k2 = f(x + (0.5 * dt) * k1)
-                k3 = f(x + (0.5 * dt) * k2)
-                k4 = f(x + dt * k3)
-                x = x + (dt / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+            h = dt / self.lag_substeps  # one sub-step without motor lag
+            for _ in range(self.lag_substeps):
+                x = self._rk4(f, x, cmd, h)
             if self.ground and x[:, 2].max() > 0.0:
                 self._ground_contact(x)
         # The model keeps |q| = 1 exactly and RK4 drifts from it by O(dt^5) per
@@ -162,6 +141,24 @@ class QuadrotorDynamics:
         q = x[:, Q]
         q /= np.sqrt(np.einsum("ni,ni->n", q, q))[:, None]
         return x
+
+    def _rk4(self, f, x, cmd, h):
+        """One RK4 step of h. With motor lag the rotor speeds are set exactly at the
+        stage times (the lag is linear), not integrated."""
+        r_mid = r_end = None
+        if self.motor_lag:
+            r_mid = cmd + (x[:, ROTOR] - cmd) * self._lag_half
+            r_end = cmd + (x[:, ROTOR] - cmd) * self._lag_full
+
+        def rotors_at(s, r):
+            if r is not None:
+                s[:, ROTOR] = r
+            return s
+        k1 = f(x)
+        k2 = f(rotors_at(x + (0.5 * h) * k1, r_mid))
+        k3 = f(rotors_at(x + (0.5 * h) * k2, r_mid))
+        k4 = f(rotors_at(x + h * k3, r_end))
+        return rotors_at(x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), r_end)
 
     def _vector_field(self, x, cmd, body_acc, eff=None):
         """x -> x_dot for the held command; the polynomial form while numpy's

@@ -50,13 +50,9 @@ class InnerLoop:
         the first compilation takes seconds, longer than a companion waits for a heartbeat."""
         x = np.zeros((1, 17))
         x[0, 6] = 1.0
-        g = self.rate_loop.gains
-        kernels.rate_mode_tick_compiled(
-            x, np.zeros((1, 3)), np.zeros(1), np.ones(1, np.bool_), np.zeros((1, 4)), np.zeros(1, np.bool_),
-            np.zeros((1, 3)), np.ones((1, 4)), np.zeros((1, 3)), np.zeros((1, 3)),
-            np.asarray(g.p, float), np.asarray(g.i, float), np.asarray(g.d, float), np.asarray(g.ff, float),
-            float(g.i_limit), self.dt, 1, self.dyn.motor_lag, self.dyn.ground, *self._consts,
-            self.dyn.lag_substeps, np.zeros((1, 4)))
+        self._run_kernel(kernels.rate_mode_tick_compiled, x, np.zeros((1, 3)), np.zeros(1), np.ones(1, bool),
+                         np.zeros((1, 4)), np.zeros(1, bool), np.zeros((1, 3)), np.ones((1, 4)),
+                         np.zeros((1, 3)), np.zeros((1, 3)), 1, np.zeros((1, 4)))
 
     def tick(self, x, rate_sp, thrust, active, fixed, idle, force=None, efficiency=None):
         """Advance ``x`` (N, 17) by ``substeps`` steps -> (new x, last rotor command (N, 4)).
@@ -70,18 +66,24 @@ class InnerLoop:
             return self._tick_numpy(x, rate_sp, thrust, active, fixed, idle, force, efficiency)
         n = x.shape[0]
         x = np.array(x, float, order="C")
-        force = np.zeros((n, 3)) if force is None else np.ascontiguousarray(np.broadcast_to(force, (n, 3)), float)
-        eff = np.ones((n, 4)) if efficiency is None else np.ascontiguousarray(np.broadcast_to(efficiency, (n, 4)), float)
-        g = self.rate_loop.gains
+        force = np.zeros((n, 3)) if force is None else np.broadcast_to(force, (n, 3))
+        eff = np.ones((n, 4)) if efficiency is None else np.broadcast_to(efficiency, (n, 4))
         kernel = kernels.rate_mode_tick_compiled if self.backend == "compiled" else kernels.rate_mode_tick
-        rl = self.rate_loop
-        kernel(x, np.ascontiguousarray(rate_sp, float), np.ascontiguousarray(thrust, float),
-               np.ascontiguousarray(active, np.bool_), np.ascontiguousarray(fixed, float),
-               np.ascontiguousarray(idle, np.bool_), force, eff, rl.integral, rl.prev_error,
-               np.asarray(g.p, float), np.asarray(g.i, float), np.asarray(g.d, float),
-               np.asarray(g.ff, float), float(g.i_limit), self.dt, self.substeps,
-               self.dyn.motor_lag, self.dyn.ground, *self._consts, self.dyn.lag_substeps, self._rotors)
+        self._run_kernel(kernel, x, rate_sp, thrust, active, fixed, idle, force, eff,
+                         self.rate_loop.integral, self.rate_loop.prev_error, self.substeps, self._rotors)
         return x, self._rotors.copy()
+
+    def _run_kernel(self, kernel, x, rate_sp, thrust, active, fixed, idle, force, eff, integral,
+                    prev_error, substeps, rotors_out) -> None:
+        """The kernel's call: contiguous arrays of the types it was compiled for, the gains
+        as they are now (PARAM_SET may have changed them), the airframe constants."""
+        g = self.rate_loop.gains
+
+        def c(a, dtype=float):
+            return np.ascontiguousarray(a, dtype)
+        kernel(x, c(rate_sp), c(thrust), c(active, np.bool_), c(fixed), c(idle, np.bool_), c(force), c(eff),
+               integral, prev_error, c(g.p), c(g.i), c(g.d), c(g.ff), float(g.i_limit), self.dt, substeps,
+               self.dyn.motor_lag, self.dyn.ground, *self._consts, self.dyn.lag_substeps, rotors_out)
 
     def _tick_numpy(self, x, rate_sp, thrust, active, fixed, idle, force, efficiency):
         active = np.asarray(active, bool)

@@ -22,6 +22,7 @@ from sitl.autopilot import Mode
 from sitl.dynamics import rotation_matrices
 from sitl.inproc import RunResult
 from sitl.mavlink_server import SitlServer
+from sitl.ports import local_port_offset
 from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
 
 CONNECT_TIMEOUT_S = 30.0
@@ -76,7 +77,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     log = log or (lambda m: print(m, file=sys.stderr))
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
-    loc = spec.sitl.local_port_base if port_base is None else port_base + max(40, len(mission.vehicles))
+    loc = spec.sitl.local_port_base if port_base is None else port_base + local_port_offset(len(mission.vehicles))
     key = None
     if spec.sitl.signing_key_file is not None:
         from companion.link.signing import SigningKeyError, load_key

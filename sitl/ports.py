@@ -6,10 +6,15 @@ import random
 import socket
 
 
+def local_port_offset(vehicles: int) -> int:
+    """With ``--port-base P`` the SITL sends from P + this + i (past the offboard ports)."""
+    return max(40, vehicles)
+
+
 def free_port_base(vehicles: int = 1) -> int:
     """A base for ``quadswarm run --port-base``: free loopback ports for each vehicle i
-    at base+i (MAVLink, UDP), base+20+i (Zenoh, TCP) and base+max(40, n)+i (UDP)."""
-    local = max(40, vehicles)
+    at base+i (MAVLink, UDP), base+20+i (Zenoh, TCP) and base+local_port_offset(n)+i (UDP)."""
+    local = local_port_offset(vehicles)
     for _ in range(200):
         base = random.randrange(20000, 60000 - local - vehicles)
         socks = []

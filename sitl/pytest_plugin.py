@@ -52,6 +52,14 @@ def _wait_for(condition, timeout_s: float, what: str = "the condition", poll=Non
     raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
+def as_in_a_terminal() -> None:
+    """``Popen(preexec_fn=...)`` for a child you will Ctrl-C: SIGINT acts as in a
+    foreground terminal. A shell's background job (how CI or a script may start
+    pytest) has SIGINT ignored, and children inherit that."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _mission_file(mission, tmp_path: Path) -> Path:
     if isinstance(mission, dict):
         path = tmp_path / f"mission_{len(list(tmp_path.glob('mission_*.yaml')))}.yaml"

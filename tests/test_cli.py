@@ -8,6 +8,7 @@ import pytest
 import yaml
 
 from conftest import MISSIONS
+from sitl.pytest_plugin import as_in_a_terminal
 from sitl.series import COLUMNS
 
 SUMMARY_KEYS = {"mission", "passed", "transport", "sim_time_s", "wall_time_s", "real_time_factor",
@@ -19,13 +20,6 @@ VEHICLE_KEYS = {"final_error_m", "reached", "time_to_goal_s", "max_tilt_deg", "m
 def quadswarm(*args, timeout=120):
     return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout)
-
-
-def _as_in_a_terminal():
-    """Ctrl-C as in a foreground terminal: a shell's background job (how CI or a
-    script may start pytest) has SIGINT ignored, and children inherit that."""
-    import signal
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def short_mission(tmp_path, **success):
@@ -97,7 +91,7 @@ def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
                              str(MISSIONS / "paper_reconfiguration.yaml"), "--transport", "inproc",
                              "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_as_in_a_terminal)
+                            preexec_fn=as_in_a_terminal)
     try:
         csv = out / "Q1.csv"
         _wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 100, 60, "logged rows")

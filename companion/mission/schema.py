@@ -260,6 +260,10 @@ class PartitionFault(_Fault):
     type: Literal["zenoh_partition"]
 
 
+# Faults on the link or a companion process: they need the MAVLink transport, and in
+# lockstep a companion stops waiting for peers' states of the same step (one may never come).
+PROCESS_FAULT_TYPES = ("link_blackout", "packet_loss", "latency", "companion_crash", "zenoh_partition")
+
 FaultSpec = Annotated[WindFault | GustFault | RotorFault | NoiseFault | BlackoutFault | LossFault
                       | LatencyFault | CrashFault | PartitionFault,
                       Field(discriminator="type")]

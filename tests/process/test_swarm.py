@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from conftest import MISSIONS
+from sitl.pytest_plugin import as_in_a_terminal
 from harness import free_port_base, wait_for
 from sitl.autopilot import Mode
 from sitl.series import read_series
@@ -233,7 +234,7 @@ def test_sigint_stops_a_mavlink_mission_cleanly(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "run", str(MISSIONS / "paper_reconfiguration.yaml"),
                              "--out", str(out), "--port-base", str(base), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as in a terminal
+                            preexec_fn=as_in_a_terminal)
     try:
         csv = out / "Q1.csv"
         wait_for(lambda: csv.exists() and csv.read_text().count("\n") > 60, 90, "logged rows")
