@@ -28,7 +28,7 @@ from companion.control.prediction import predict_state
 from companion.control.saturated import (control, displaced_point, displaced_point_velocity,
                                          yaw_torque)
 from companion.frames import GRAVITY, euler_from_rotation, quat_to_rotation
-from companion.link.mavlink_codec import mavlink, new_codec
+from companion.link.mavlink_codec import mavlink, new_codec, reset_parser
 from companion.link.signing import enable_signing
 from sitl.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
                             Params, Setpoint)
@@ -361,7 +361,7 @@ class SitlServer:
                 return
             except OSError:
                 return
-            _reset_parser(ep.mav)  # UDP: a frame never spans datagrams; leftovers are garbage
+            reset_parser(ep.mav)
             try:
                 msgs = ep.mav.parse_buffer(data) or []
             except Exception:  # noqa: BLE001 - malformed input is counted, never fatal
@@ -604,13 +604,6 @@ def _state_stamp_ms(msg) -> int | None:
     if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
         return int(msg.time_boot_ms)
     return None
-
-
-def _reset_parser(mav) -> None:
-    mav.buf = bytearray()
-    mav.buf_index = 0
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-    mav.have_prefix_error = False
 
 
 def _param_id(raw) -> str:

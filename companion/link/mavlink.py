@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import errno
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import companion.link.mavlink_codec  # noqa: F401  (selects MAVLink 2 before mavutil loads)
 from pymavlink import mavutil
 
-from companion.link.mavlink_codec import mavlink
+from companion.link.mavlink_codec import mavlink, reset_parser
 
 COMPANION_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 
@@ -54,24 +55,34 @@ class MavlinkLink:
 
     def _pin_udp_peer(self) -> None:
         """pymavlink's udpin answers every address that ever sent it a datagram, garbage
-        included. Record the sender instead, and answer only the autopilot (pinned when a
-        valid autopilot message arrives, in :meth:`recv`)."""
+        included, and its parser carries messages over from one datagram into the next.
+        Parse each datagram whole instead, remember which address each message came from,
+        and answer only the autopilot (pinned when a valid autopilot message arrives, in
+        :meth:`recv`)."""
         self._sender = None
         conn = self.conn
         if not (isinstance(conn, mavutil.mavudp) and conn.udp_server):
             return
         port = conn.port
+        queue: deque = deque()  # (message, the address of its datagram)
 
-        def recv(n=None):
-            try:
-                data, addr = port.recvfrom(65535)
-            except OSError as exc:
-                if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
-                    return ""
-                raise
-            self._sender = addr
-            return data
-        conn.recv = recv
+        def recv_msg():
+            if not queue:
+                conn.pre_message()
+                try:
+                    data, addr = port.recvfrom(65535)
+                except OSError as exc:
+                    if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+                        return None
+                    raise
+                reset_parser(conn.mav)
+                queue.extend((m, addr) for m in conn.mav.parse_buffer(data) or [])
+                if not queue:
+                    return None
+            msg, self._sender = queue.popleft()
+            conn.post_message(msg)
+            return msg
+        conn.recv_msg = recv_msg
 
     def close(self) -> None:
         try:

@@ -11,7 +11,7 @@ os.environ.setdefault("MAVLINK_DIALECT", "common")
 
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-__all__ = ["mavlink", "new_codec"]
+__all__ = ["mavlink", "new_codec", "reset_parser"]
 
 
 def new_codec(system_id: int, component_id: int):
@@ -19,3 +19,12 @@ def new_codec(system_id: int, component_id: int):
     mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
     mav.robust_parsing = True
     return mav
+
+
+def reset_parser(mav) -> None:
+    """Forget a partial frame: over UDP a frame never spans datagrams, so what a
+    datagram leaves unparsed is garbage, not the start of the next one."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
