@@ -58,6 +58,7 @@ STREAMABLE = set(DEFAULT_STREAMS_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
                                         mavlink.MAVLINK_MSG_ID_HEARTBEAT}
 
 ATT_IGNORE, THROTTLE_IGNORE, RATE_IGNORE_ALL = 128, 64, 7
+BUNDLE_MAX_BYTES = 1200  # telemetry datagrams stay under a 1280-byte (IPv6 minimum) MTU
 
 
 @dataclass
@@ -91,6 +92,7 @@ class Endpoint:
     await_ms: int | None = None  # stamp of the state sample delivered this tick (lockstep waits for its answer)
     out_queue: list = field(default_factory=list)  # (release time, seq, frame, stamp): latency faults
     in_queue: list = field(default_factory=list)  # (release time, seq, message)
+    bundle: list | None = None  # frames of this tick's telemetry, sent as one datagram
 
 
 class TickTiming:
@@ -222,11 +224,14 @@ class SitlServer:
         for ep in self.endpoints:
             ep.lost_this_tick = False
             ep.await_ms = None
+            ep.bundle = []
             self._release_delayed(ep)
         self.x_meas = self.faults.noisy(self.mission_t, self.x)
         if self.timing is not None:
             self.timing.on_tick(self.time_boot_ms, time.perf_counter())
         self._send_telemetry()
+        for ep in self.endpoints:
+            self._send_bundle(ep)
         if while_waiting is not None:
             while_waiting()
         if self.lockstep:
@@ -411,13 +416,36 @@ class SitlServer:
     def _transmit(self, ep: Endpoint, frame: bytes, stamp) -> None:
         if ep.tlog is not None:
             self._tlog(ep, frame)
+        if ep.bundle is not None:  # the tick's telemetry: one datagram, as ArduPilot packs UDP
+            ep.bundle.append((frame, stamp))
+            return
+        self._sendto(ep, frame, [stamp])
+
+    def _sendto(self, ep: Endpoint, data: bytes, stamps, count: int = 1) -> None:
         try:
-            ep.sock.sendto(frame, ep.peer)
-            ep.counters.tx_messages += 1
+            ep.sock.sendto(data, ep.peer)
+            ep.counters.tx_messages += count
         except OSError:
             return
-        if stamp is not None:  # a state sample a companion answers
-            ep.await_ms = stamp if ep.await_ms is None else max(ep.await_ms, stamp)
+        for stamp in stamps:
+            if stamp is not None:  # a state sample a companion answers
+                ep.await_ms = stamp if ep.await_ms is None else max(ep.await_ms, stamp)
+
+    def _send_bundle(self, ep: Endpoint) -> None:
+        """Send the tick's frames in datagrams of whole messages, each at most
+        BUNDLE_MAX_BYTES (one sendto, and one wake-up of the client, per tick)."""
+        frames, ep.bundle = ep.bundle, None
+        start, size = 0, 0
+        for k, (frame, _) in enumerate(frames):
+            if size and size + len(frame) > BUNDLE_MAX_BYTES:
+                self._send_frames(ep, frames[start:k])
+                start, size = k, 0
+            size += len(frame)
+        if frames:
+            self._send_frames(ep, frames[start:])
+
+    def _send_frames(self, ep: Endpoint, frames) -> None:
+        self._sendto(ep, b"".join(f for f, _ in frames), [st for _, st in frames], len(frames))
 
     def _release_delayed(self, ep: Endpoint) -> None:
         while ep.out_queue and ep.out_queue[0][0] <= self.t + 1e-9:

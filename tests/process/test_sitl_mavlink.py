@@ -222,3 +222,22 @@ def test_signing_rejects_unsigned_and_wrongly_signed_frames(port_base, tmp_path)
         stop.set()
         thread.join(timeout=5)
         server.close()
+
+
+def test_a_ticks_telemetry_comes_in_one_datagram_of_whole_messages(sitl_thread, port_base):
+    """As ArduPilot packs UDP: several messages per datagram, never one split across two."""
+    from sitl.mavlink_server import BUNDLE_MAX_BYTES
+    sitl_thread()
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port_base))
+    sock.settimeout(0.5)
+    parser = mav.MAVLink(None)
+    per_datagram = []
+    try:
+        wait_for(lambda: len(per_datagram) >= 100, 10.0, "100 telemetry datagrams",
+                 poll=lambda: per_datagram.append(parser.parse_buffer(sock.recvfrom(65535)[0]) or []))
+    finally:
+        sock.close()
+    assert all(msgs and all(m.get_type() != "BAD_DATA" for m in msgs) for msgs in per_datagram)
+    assert max(len(msgs) for msgs in per_datagram) >= 2
+    assert max(sum(len(m.get_msgbuf()) for m in msgs) for msgs in per_datagram) <= BUNDLE_MAX_BYTES
