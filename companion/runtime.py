@@ -25,6 +25,7 @@ from companion.link.mavlink import LinkError, MavlinkLink
 from companion.link.mavlink_codec import mavlink
 from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
 from companion.mission.schema import PROCESS_FAULT_TYPES
+from companion.peers.table import shares_state_at
 
 EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 AUTOPILOT_LOSS_S = 3.0
@@ -312,11 +313,14 @@ class Companion:
                      f"t={s.time_s - self.t0:.2f} s")
         table = self.peers.table
         time_us = int(round(s.time_s * 1e6))
-        if not partitioned:
+        share = shares_state_at(s.time_s, self.control_rate, self.mission.spec.zenoh.share_rate_hz)
+        if share and not partitioned:
             R = quat_to_rotation(s.attitude)
             self.peers.publish(time_us, displaced_point(m, s.position, R),
                                displaced_point_velocity(m, R, s.velocity_body, s.rates))
-        if self.lockstep and not self._link_faults:  # use the peers' states of this same step
+        if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
+            self.peers.pump(s.time_s, partitioned)
+        elif self.lockstep and not self._link_faults:  # use the peers' states of this same step
             def have_all():
                 return all(pid in table.peers and table.peers[pid].state.time_us >= time_us
                            for pid in table.alive)
@@ -489,6 +493,7 @@ def _write_report(path, comp: Companion, peers) -> None:
                     "tx_setpoints": comp.link.stats.tx_setpoints, "tx_commands": comp.link.stats.tx_commands},
         "peers": None if peers is None else {
             "dropped": dict(peers.table.dropped), "lockstep_timeouts": comp.peer_wait_timeouts,
+            "published": peers.published,
             "seen": sorted(peers.table.peers),
             "age_p50_s": float(np.percentile(comp.peer_ages, 50)) if comp.peer_ages else None,
             "age_max_s": float(np.max(comp.peer_ages)) if comp.peer_ages else None},

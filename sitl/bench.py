@@ -5,7 +5,9 @@
     fine-step reference of the same manoeuvre (optional extra ``bench``);
 (b) batched physics, vehicle-steps/s for 1..1000 vehicles, per back end;
 (c) the full stack in lockstep (SITL + one companion process per vehicle,
-    MAVLink + Zenoh): real-time factor for 1, 4 and 16 vehicles;
+    MAVLink + Zenoh): real-time factor for 1, 4 and 16 vehicles (swarms also
+    with peers shared at 25 Hz), and the Zenoh lockstep exchange alone (the
+    companions' publish-and-wait with nothing else), which bounds it;
 (d) real time: how many vehicles hold 100 Hz control over 500 Hz physics,
     with p50/p99 control-period jitter and latencies;
 (e) peak RSS per companion process and SITL memory per vehicle.
@@ -219,16 +221,81 @@ def bench_full_stack(quick: bool, tmp: Path) -> dict:
         cases.append(("swarm16_crossing.yaml", 16))
     duration = 3.0 if quick else 20.0
     rows, rss = [], []
-    for name, n in cases:
+    # every case at every-step sharing (the default), the swarms also at 25 Hz
+    runs = [(name, n, None) for name, n in cases] + [(name, n, 25.0) for name, n in cases if n > 1]
+    for name, n, share in runs:
         spec = _resolved(MISSIONS / name, duration)
+        spec["zenoh"]["share_rate_hz"] = share
+        if share:
+            spec["name"] = f"{spec['name']}_share{share:g}"
         mission, result, server, peaks = _run_stack(spec, tmp, lockstep=True)
         rss += peaks
         timeouts = sum(ep.counters.lockstep_timeouts for ep in server.endpoints)
-        rows.append({"mission": name, "vehicles": n, "sim_time_s": result.sim_time_s,
-                     "wall_time_s": result.wall_time_s,
+        rows.append({"mission": name, "vehicles": n, "share_rate_hz": share,
+                     "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                      "real_time_factor": result.sim_time_s / result.wall_time_s,
                      "lockstep_timeouts": timeouts})
-    return {"first_seconds_of_each_mission": duration, "rows": rows, "companion_memory": rss}
+    ceiling = bench_exchange_ceiling([n for _, n in cases if n > 1], 300 if quick else 1500)
+    return {"first_seconds_of_each_mission": duration, "rows": rows,
+            "zenoh_exchange_only": ceiling, "companion_memory": rss}
+
+
+def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out) -> None:
+    """One process of the Zenoh-only lockstep exchange: publish a state, wait for every
+    peer's state of the same step, as a companion does, with no MAVLink and no control."""
+    from companion.peers.table import PeerTable
+    from companion.peers.zenoh_link import ZenohPeers, ZenohSettings
+    own = f"V{index}"
+    settings = ZenohSettings(listen=[f"tcp/127.0.0.1:{base + index}"],
+                             connect=[f"tcp/127.0.0.1:{base}"] if index else [])
+    peers = ZenohPeers(f"exchange{n}-{base}", own, settings, PeerTable(own))
+    table, others = peers.table, {f"V{j}" for j in range(n)} - {own}
+    try:
+        if not peers.wait(lambda: others <= table.alive, 0.0, 30.0):
+            out.put((index, None))
+            return
+        start = None
+        for k in range(steps):
+            if k == warmup:
+                start = time.perf_counter()
+            t_us = (k + 1) * 10_000
+            for _ in range(50):  # re-sent while a peer's subscription is still on its way
+                peers.publish(t_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+                if peers.wait(lambda: all(p in table.peers and table.peers[p].state.time_us >= t_us
+                                          for p in others), t_us * 1e-6, 0.2):
+                    break
+            else:
+                out.put((index, None))
+                return
+        out.put((index, (steps - warmup) / (time.perf_counter() - start)))
+    finally:
+        peers.close()
+
+
+def bench_exchange_ceiling(counts, steps: int) -> list[dict]:
+    """Rounds/s of the Zenoh exchange alone, per vehicle count: at 100 Hz control, the
+    real-time factor no lockstep run of that many companion processes can pass here."""
+    import multiprocessing as mp
+    from sitl.ports import free_port_base
+    ctx = mp.get_context("spawn")
+    rows = []
+    for n in counts:
+        base, out = free_port_base(n), ctx.Queue()
+        procs = [ctx.Process(target=_exchange_worker, args=(i, n, base, steps, steps // 5, out))
+                 for i in range(n)]
+        for p in procs:
+            p.start()
+        try:
+            rates = [out.get(timeout=120)[1] for _ in procs]
+        finally:
+            for p in procs:
+                p.join(10)
+                if p.is_alive():
+                    p.kill()
+        ok = all(r is not None for r in rates)
+        rows.append({"vehicles": n, "rounds_per_s": min(rates) if ok else None,
+                     "ceiling_real_time_factor": min(rates) / 100.0 if ok else None})
+    return rows
 
 
 def _timing_figures(server, dt: float) -> dict:
@@ -391,8 +458,13 @@ def table(result: dict):
     if c:
         targets = {1: ">= 20x (issue 3)", 4: ">= 20x", 16: ">= 5x"}
         for row in c["rows"]:
-            t.add_row(f"(c) lockstep, {row['vehicles']} vehicle(s): real-time factor",
-                      f(row["real_time_factor"], "{:.1f}x"), targets.get(row["vehicles"], ""))
+            share = row.get("share_rate_hz")
+            t.add_row(f"(c) lockstep, {row['vehicles']} vehicle(s)"
+                      f"{f', peers at {share:g} Hz' if share else ''}: real-time factor",
+                      f(row["real_time_factor"], "{:.1f}x"), "" if share else targets.get(row["vehicles"], ""))
+        for row in c.get("zenoh_exchange_only", []):
+            t.add_row(f"(c) Zenoh exchange alone, {row['vehicles']} processes: rounds/s (ceiling)",
+                      f"{f(row['rounds_per_s'])} ({f(row['ceiling_real_time_factor'], '{:.1f}x')})", "")
     d = result.get("d_realtime")
     if d:
         for row in d["rows"]:

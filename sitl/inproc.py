@@ -2,7 +2,9 @@
 
 Torque level: no MAVLink, no Zenoh. This is the golden reference that the
 networked stack must match, and the fast path for parameter studies.
-Peers see each other's true p_o at the same control step.
+Peers see each other's true p_o at the same control step (or, with
+``zenoh.share_rate_hz``, at the last step that shared it, carried along its
+velocity, as the companions' peer tables do).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from companion.control.guidance import controller_model, make_guidance, yaw_gain
 from companion.control.prediction import predict_state
 from companion.control.saturated import (control, displaced_point,
                                          displaced_point_velocity, yaw_torque)
+from companion.peers.table import shares_state_at
 from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
 from sitl.faults import FaultSchedule
 from sitl.mixer import Mixer
@@ -57,6 +60,9 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
     horizon = 0.5 * dt_c + mission.spec.controller.latency_s
     faults = FaultSchedule(mission)
     wrench = np.zeros((n, 4))
+    share_rate = mission.spec.zenoh.share_rate_hz
+    shared_p = shared_v = None
+    shared_t = 0.0
     wall0 = time.perf_counter()
     interrupted = False
     recorded = -1
@@ -70,8 +76,11 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
             Rm = R if xm is x else rotation_matrices(xm)
             v_b, w = xm[:, 3:6], xm[:, 10:13]
             p_om = p_o if xm is x else displaced_point(model, xm[:, 0:3], Rm)
-            others = np.broadcast_to(np.vstack([p_o, obstacles]), (n, n + len(obstacles), 3))
-            others_v = np.broadcast_to(np.vstack([v_o, np.zeros_like(obstacles)]), others.shape)
+            if shared_p is None or shares_state_at(t, sim.control_rate_hz, share_rate):
+                shared_p, shared_v, shared_t = p_o, v_o, t
+            peers_p = shared_p + (t - shared_t) * shared_v
+            others = np.broadcast_to(np.vstack([peers_p, obstacles]), (n, n + len(obstacles), 3))
+            others_v = np.broadcast_to(np.vstack([shared_v, np.zeros_like(obstacles)]), others.shape)
             ref = guidance.reference(t, p_om, others, dt_c, not_self, others_velocity=others_v)
             p_r, v_r, a_r = ref.position, ref.velocity, ref.acceleration
             # The control law acts on the state and reference when the command takes effect.

@@ -22,8 +22,12 @@ def test_quick_bench_reports_every_figure(tmp_path):
     if a.get("rotorpy") is not None:
         assert a["rotorpy"]["steps_per_s"] > 0 and a["speedup_vs_rotorpy"] > 0
     assert [row["vehicles"] for row in res["b_batched"]["rows"]] == [1, 10, 100, 1000]
-    for row in res["c_full_stack"]["rows"]:
-        assert row["sim_time_s"] > 0 and row["real_time_factor"] > 0
+    c = res["c_full_stack"]
+    for row in c["rows"]:
+        assert row["sim_time_s"] > 0 and row["real_time_factor"] > 0 and row["lockstep_timeouts"] == 0
+    assert [(row["vehicles"], row["share_rate_hz"]) for row in c["rows"]] == [(1, None), (4, None), (4, 25.0)]
+    assert [row["vehicles"] for row in c["zenoh_exchange_only"]] == [4]
+    assert c["zenoh_exchange_only"][0]["rounds_per_s"] > 0
     rows = res["d_realtime"]["rows"]
     assert rows and all(0.0 < row["answered_fraction"] <= 1.0 for row in rows)
     assert rows[0]["jitter_p99_ms"] is not None

@@ -133,6 +133,14 @@ def _cross_checks(spec: MissionSpec, source: str) -> None:
                 raise MissionError(
                     f"{source}: vehicles[{i}].start: {a.id} shares the start position "
                     f"{a.start} with {b.id}; expected distinct start positions")
+    share, control = spec.zenoh.share_rate_hz, spec.simulation.control_rate_hz
+    if share is not None and share > control + 1e-9:
+        raise MissionError(f"{source}: zenoh.share_rate_hz: {share:g} Hz; expected at most "
+                           f"simulation.control_rate_hz ({control:g} Hz)")
+    if share is not None and 1.0 / share >= spec.zenoh.stale_after_s:
+        raise MissionError(f"{source}: zenoh.share_rate_hz: {share:g} Hz; expected more than "
+                           f"1 / zenoh.stale_after_s ({1.0 / spec.zenoh.stale_after_s:g} Hz), or "
+                           f"peers go stale between samples")
     known = {v.id for v in spec.vehicles}
     for i, fault in enumerate(spec.faults):
         for vid in fault.vehicles:

@@ -187,6 +187,9 @@ class ZenohSpec(_Strict):
     stale_after_s: PositiveFloat = 0.5
     peer_timeout_s: PositiveFloat = 3.0  # no state for this long: the peer is lost
     lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for peers' states of a step
+    # Peer states go out at this rate of autopilot time (between samples, peers are
+    # extrapolated along their velocity); None: every control step.
+    share_rate_hz: PositiveFloat | None = None
 
 
 class _Fault(_Strict):

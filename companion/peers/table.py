@@ -4,9 +4,11 @@ Pure: times are the companion's own autopilot clock when a sample arrived
 (so peers' clocks need not agree). Policy, per peer:
 
 - **fresh** (last sample younger than ``stale_after_s``): avoided at its
-  reported p_o with the mission's sphere radius d;
-- **stale** (no sample for longer): still avoided at its last known p_o, with
-  the radius grown by ``speed_bound * age`` (as far as it could have moved);
+  reported p_o, carried along its reported velocity for the time since the
+  sample arrived, with the mission's sphere radius d;
+- **stale** (no sample for longer): still avoided where that carries it at
+  ``stale_after_s``, with the radius grown by ``speed_bound`` times the time
+  beyond (as far as it could have moved);
 - **lost** (no sample for ``lost_after_s``): dropped from the avoidance. A
   token that goes (the process left or crashed) is logged at once, but the
   last position is still avoided, growing, until then: a vehicle whose
@@ -21,6 +23,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from companion.peers.codec import PayloadError, PeerState, decode
+
+
+def shares_state_at(time_s: float, control_rate_hz: float, share_rate_hz: float | None) -> bool:
+    """Whether the control step at autopilot time ``time_s`` publishes its state: the
+    first step in each share period (every step when ``share_rate_hz`` is None). A
+    function of the time alone, so companions on one clock agree (lockstep)."""
+    if share_rate_hz is None:
+        return True
+    t_us = int(round(time_s * 1e6))
+    period_us = int(round(1e6 / share_rate_hz))
+    return t_us // period_us != (t_us - int(round(1e6 / control_rate_hz))) // period_us
 
 
 @dataclass
@@ -81,7 +94,8 @@ class PeerTable:
             if age > self.lost_after_s:  # lost for good
                 continue
             grow = self.speed_bound * max(0.0, age - self.stale_after_s)
-            pos.append(rec.state.position)
+            carried = max(0.0, min(age, self.stale_after_s))
+            pos.append(np.asarray(rec.state.position) + carried * np.asarray(rec.state.velocity))
             rad.append(d + grow)
             ids.append(pid)
             vel.append(rec.state.velocity)

@@ -83,6 +83,10 @@ class ZenohPeers:
             self._cond.notify_all()
 
     # companion thread
+    @property
+    def published(self) -> int:
+        return self._seq
+
     def publish(self, time_us: int, position, velocity) -> None:
         self._seq += 1
         self._pub.put(encode(self.table.own_id, self._seq, time_us, position, velocity))

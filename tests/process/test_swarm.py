@@ -104,6 +104,27 @@ def test_reconfiguration_over_mavlink_and_zenoh(tmp_path):
         assert set(link["companion"]["peers"]["seen"]) == {"Q1", "Q2", "Q3", "Q4"} - {vid}
 
 
+def test_peer_states_shared_at_a_lower_rate_in_lockstep(tmp_path):
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["simulation"]["duration_s"] = 30.0
+    d["success"] = {"goal_tolerance_m": None}
+    d.setdefault("zenoh", {})["share_rate_hz"] = 25.0
+    mission = tmp_path / "share25.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", mission, "--out", tmp_path / "m", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-3000:]
+    quadswarm("run", mission, "--transport", "inproc", "--out", tmp_path / "i")
+    m = json.loads((tmp_path / "m" / "summary.json").read_text())
+    for vid, link in m["links"].items():
+        peers = link["companion"]["peers"]
+        assert peers["dropped"] == {} and peers["lockstep_timeouts"] == 0
+        # 25 Hz of the 30 s mission, plus the seconds of streaming before it
+        assert 25 * 30 <= peers["published"] <= 25 * 34, peers["published"]
+        a, b = positions(tmp_path / "m" / f"{vid}.csv"), positions(tmp_path / "i" / f"{vid}.csv")
+        assert len(a) == len(b)
+        assert np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) < 0.3, vid
+
+
 # -- a SITL in this process, companions as processes ----------------------------------
 
 def _two_vehicle_mission(tmp_path, swarm="t"):

@@ -166,3 +166,14 @@ def test_mutated_missions_load_or_fail_with_one_line(mutations):
         parse_mission(d, "m.yaml")
     except MissionError as exc:
         assert "\n" not in str(exc) and str(exc).startswith("m.yaml: ")
+
+
+@pytest.mark.parametrize("rate,expected", [(200.0, "expected at most simulation.control_rate_hz"),
+                                           (1.5, "expected more than 1 / zenoh.stale_after_s")])
+def test_share_rate_must_fit_the_control_rate_and_the_stale_time(rate, expected):
+    d = base()
+    d.setdefault("zenoh", {})["share_rate_hz"] = rate
+    msg = error_of(d)
+    assert "zenoh.share_rate_hz" in msg and expected in msg
+    d["zenoh"]["share_rate_hz"] = 25.0
+    assert parse_mission(d, "m.yaml").spec.zenoh.share_rate_hz == 25.0

@@ -86,3 +86,27 @@ def test_any_bytes_on_a_state_key_are_decoded_or_counted(key_id, payload):
     else:  # accepted: it claims this key's vehicle and carries finite numbers
         assert state.vehicle_id == key_id and t.peers[key_id].state is state
         assert np.all(np.isfinite(state.position)) and np.all(np.isfinite(state.velocity))
+
+
+def test_a_fresh_peer_is_carried_along_its_velocity_then_held_when_stale():
+    t = PeerTable("Q1", stale_after_s=0.5, lost_after_s=3.0, speed_bound=3.5)
+    t.on_payload("Q2", encode("Q2", 1, 10_000_000, [5, 0, 0], [2, -1, 0]), 10.0)
+    pos, rad, _, vel = t.avoidance_set(10.0, d=10.0)
+    assert np.allclose(pos, [[5, 0, 0]]) and np.allclose(vel, [[2, -1, 0]])
+    pos, rad, _, _ = t.avoidance_set(10.03, d=10.0)
+    assert np.allclose(pos, [[5.06, -0.03, 0]], atol=1e-12) and rad[0] == 10.0
+    pos, rad, _, _ = t.avoidance_set(11.0, d=10.0)  # stale: where it was carried to at 0.5 s
+    assert np.allclose(pos, [[6.0, -0.5, 0]], atol=1e-12) and rad[0] == pytest.approx(10.0 + 3.5 * 0.5)
+
+
+def test_share_steps_follow_the_clock_alone():
+    from companion.peers.table import shares_state_at
+    times = [k * 0.01 for k in range(100)]
+    assert all(shares_state_at(t, 100.0, None) for t in times)
+    assert all(shares_state_at(t, 100.0, 100.0) for t in times)
+    steps = [k for k, t in enumerate(times) if shares_state_at(t, 100.0, 25.0)]
+    assert steps == list(range(0, 100, 4))
+    # a clock that started at an odd millisecond still shares once per period
+    odd = [1.003 + k * 0.01 for k in range(100)]
+    assert sum(shares_state_at(t, 100.0, 25.0) for t in odd) == 25
+    assert sum(shares_state_at(t, 100.0, 30.0) for t in times) == 30
