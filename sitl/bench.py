@@ -21,6 +21,7 @@ import copy
 import datetime as _dt
 import json
 import os
+import queue
 import resource
 import tempfile
 import time
@@ -245,10 +246,14 @@ def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out
     peer's state of the same step, as a companion does, with no MAVLink and no control."""
     from companion.peers.table import PeerTable
     from companion.peers.zenoh_link import ZenohPeers, ZenohSettings
-    own = f"V{index}"
-    settings = ZenohSettings(listen=[f"tcp/127.0.0.1:{base + index}"],
-                             connect=[f"tcp/127.0.0.1:{base}"] if index else [])
-    peers = ZenohPeers(f"exchange{n}-{base}", own, settings, PeerTable(own))
+    own, zenoh_base = f"V{index}", base + 20  # the runner's layout (free_port_base)
+    settings = ZenohSettings(listen=[f"tcp/127.0.0.1:{zenoh_base + index}"],
+                             connect=[f"tcp/127.0.0.1:{zenoh_base}"] if index else [])
+    try:
+        peers = ZenohPeers(f"exchange{n}-{base}", own, settings, PeerTable(own))
+    except Exception:  # noqa: BLE001 - a port taken meanwhile: no figure, not a hang
+        out.put((index, None))
+        return
     table, others = peers.table, {f"V{j}" for j in range(n)} - {own}
     try:
         if not peers.wait(lambda: others <= table.alive, 0.0, 30.0):
@@ -287,6 +292,8 @@ def bench_exchange_ceiling(counts, steps: int) -> list[dict]:
             p.start()
         try:
             rates = [out.get(timeout=120)[1] for _ in procs]
+        except queue.Empty:
+            rates = [None]
         finally:
             for p in procs:
                 p.join(10)

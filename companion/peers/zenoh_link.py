@@ -54,7 +54,8 @@ class ZenohPeers:
         self.session = zenoh.open(_config(settings))
         try:
             self._pub = self.session.declare_publisher(f"{self.prefix}/vehicles/{own_id}/state")
-            self._sub = self.session.declare_subscriber(f"{self.prefix}/vehicles/*/state", self._on_state)
+            self._sub = self.session.declare_subscriber(  # remote only: our own samples are no news
+                f"{self.prefix}/vehicles/*/state", self._on_state, allowed_origin=zenoh.Locality.REMOTE)
             self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive/{own_id}")
             self._alive_sub = self.session.liveliness().declare_subscriber(
                 f"{self.prefix}/alive/*", self._on_alive, history=True)
