@@ -235,7 +235,7 @@ def bench_full_stack(quick: bool, tmp: Path) -> dict:
         rows.append({"mission": name, "vehicles": n, "share_rate_hz": share,
                      "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
                      "real_time_factor": result.sim_time_s / result.wall_time_s,
-                     "lockstep_timeouts": timeouts})
+                     "lockstep_timeouts": timeouts, "stopped_by": result.stopped_by})
     ceiling = bench_exchange_ceiling([n for _, n in cases if n > 1], 300 if quick else 1500)
     return {"first_seconds_of_each_mission": duration, "rows": rows,
             "zenoh_exchange_only": ceiling, "companion_memory": rss}
@@ -350,8 +350,9 @@ def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
         rss += peaks
         fig = _timing_figures(server, 1.0 / mission.spec.simulation.control_rate_hz)
         fig["vehicles"] = n
+        fig["stopped_by"] = result.stopped_by  # e.g. a companion whose autopilot failed safe
         fig["holds_100hz"] = bool(fig["jitter_p99_ms"] is not None and fig["jitter_p99_ms"] <= 2.0
-                                  and fig["answered_fraction"] >= 0.99)
+                                  and fig["answered_fraction"] >= 0.99 and result.stopped_by is None)
         if fig["holds_100hz"]:
             best = max(best, n)
         rows.append(fig)

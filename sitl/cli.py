@@ -268,8 +268,11 @@ def _run(args) -> int:
             from sitl import kernels
             extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
                      "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
+    if result.stopped_by is not None:
+        print(f"quadswarm run: {result.stopped_by}; the summary covers the flight until then",
+              file=sys.stderr)
     summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted,
-                        extra)
+                        extra, result.stopped_by)
     write_json_atomic(out / "summary.json", summary)
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -31,6 +31,7 @@ class RunResult:
     sim_time_s: float
     wall_time_s: float
     interrupted: bool = False
+    stopped_by: str | None = None  # why the flight ended early (a companion failed), or None
 
 
 def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -> RunResult:

@@ -106,6 +106,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
            if k not in DERIVED_FIELDS}
     recorded = -1
     interrupted = False
+    stopped_by = None
     wall0 = time.perf_counter()
     wall_end = None
     try:
@@ -140,7 +141,12 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 procs[i].kill()
                 crashed.add(i)
                 log(f"fault: companion {ids[i]} killed at t={k / sim.control_rate_hz:.2f} s")
-            _check_children(procs, ids, crashed)
+            try:
+                _check_children(procs, ids, crashed)
+            except RunError as exc:  # in flight: keep what was flown, say why it ended
+                stopped_by = str(exc)
+                wall_end = time.perf_counter()
+                break
 
             def record(k=k):  # the state of t_k, as the telemetry just sent reports it
                 _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
@@ -178,7 +184,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     series = {f: v[: recorded + 1] for f, v in rec.items()}
     series["t"] = np.arange(recorded + 1) / sim.control_rate_hz
     fill_derived(series, mission.obstacles)
-    result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted)
+    result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted,
+                       stopped_by)
     links = {vid: {"sitl": c} for vid, c in server.counters().items()}
     if report_dir is not None:
         import json

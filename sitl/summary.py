@@ -37,7 +37,8 @@ def _time_to_goal(t, err, tol) -> float | None:
 
 
 def summarize(mission, series, transport: str, wall_time_s: float,
-              interrupted: bool = False, extra: dict | None = None) -> dict:
+              interrupted: bool = False, extra: dict | None = None,
+              stopped_by: str | None = None) -> dict:
     spec = mission.spec
     succ = spec.success
     af = mission.airframe
@@ -47,7 +48,7 @@ def summarize(mission, series, transport: str, wall_time_s: float,
                 "transport": transport, "interrupted": interrupted, "sim_time_s": 0.0,
                 "duration_s": spec.simulation.duration_s, "wall_time_s": wall_time_s,
                 "real_time_factor": None, "vehicles": {}, "pairs": {}, "obstacles": {},
-                "failures": ["stopped before the first control step"], **(extra or {})}
+                "failures": [stopped_by or "stopped before the first control step"], **(extra or {})}
     p_o = series["p_o"]
     err = np.linalg.norm(p_o - series["p_d"], axis=-1)  # (K, N)
     tilt = np.degrees(np.arccos(np.clip(1 - 2 * (series["q"][..., 1] ** 2 + series["q"][..., 2] ** 2), -1, 1)))
@@ -117,6 +118,8 @@ def summarize(mission, series, transport: str, wall_time_s: float,
         if succ.obstacle_min_distance_below_m is not None and m >= succ.obstacle_min_distance_below_m:
             failures.append(f"{oid}: min distance {m:.3f} m, expected below {succ.obstacle_min_distance_below_m} m")
 
+    if stopped_by is not None:  # first: the reason the flight ended early
+        failures.insert(0, stopped_by)
     if interrupted:
         failures.append("interrupted before the end of the mission")
     duration = spec.simulation.duration_s

@@ -308,6 +308,10 @@ def test_a_crashed_companion_fails_the_run_with_its_name_and_code(tmp_path):
     assert "companion Q1 exited with code -9" in err and "Traceback" not in err
     s = json.loads((out / "summary.json").read_text())
     assert not s["passed"] and "companion Q1 exited with code -9" in s["failures"][0]
+    # the flight until then is kept: figures, link counters, and every logged row
+    assert 0.5 < s["sim_time_s"] < 60 and s["vehicles"]["Q1"]["max_tilt_deg"] >= 0
+    assert s["links"]["Q1"]["sitl"]["rx_setpoints"] > 50
+    assert read_series(out / "Q1.csv")["t_s"][-1] == pytest.approx(s["sim_time_s"], abs=0.05)
 
 
 def test_companion_flies_from_attitude_and_position_streams(tmp_path):
