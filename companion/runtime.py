@@ -25,7 +25,7 @@ from companion.link.mavlink import LinkError, MavlinkLink
 from companion.link.mavlink_codec import mavlink
 from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
 from companion.mission.schema import PROCESS_FAULT_TYPES
-from companion.peers.table import shares_state_at
+from companion.peers.table import AgeHistogram, shares_state_at
 
 EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 AUTOPILOT_LOSS_S = 3.0
@@ -96,7 +96,7 @@ class Companion:
         self._partitions = [(f.start_s, f.end_s) for f in mission.spec.faults
                             if f.type == "zenoh_partition" and (not f.vehicles or vehicle_id in f.vehicles)]
         self._partitioned = False
-        self.peer_ages: list[float] = []  # real time: own time - peer's stamp of the data used, s
+        self.peer_ages = AgeHistogram()  # real time: own time - peer's stamp of the data used
         self._said_missing = False
         sim = mission.spec.simulation
         self.control_rate = sim.control_rate_hz
@@ -334,7 +334,7 @@ class Companion:
         else:  # real time: the freshest state; its age (same time base assumed) is logged
             self.peers.pump(s.time_s, partitioned)
             for rec in table.peers.values():
-                self.peer_ages.append(s.time_s - rec.state.time_us * 1e-6)
+                self.peer_ages.add(s.time_s - rec.state.time_us * 1e-6)
         table.note_status_changes(s.time_s)
         for kind, pid in table.events:
             self.log(f"peer {pid}: {kind}")
@@ -453,10 +453,10 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
         if peers is not None:
             comp.log(f"peer payloads dropped: {peers.table.dropped or 'none'}; "
                      f"lockstep waits timed out: {comp.peer_wait_timeouts}")
-            if comp.peer_ages:
-                ages = np.array(comp.peer_ages)
-                comp.log(f"peer data age: p50 {np.percentile(ages, 50) * 1e3:.1f} ms, "
-                         f"p99 {np.percentile(ages, 99) * 1e3:.1f} ms, max {ages.max() * 1e3:.1f} ms")
+            ages = comp.peer_ages
+            if ages.count:
+                comp.log(f"peer data age: p50 {ages.percentile(50) * 1e3:.1f} ms, "
+                         f"p99 {ages.percentile(99) * 1e3:.1f} ms, max {ages.max_s * 1e3:.1f} ms")
             peers.close()
         link.close()
         if report_path is not None:
@@ -495,8 +495,8 @@ def _write_report(path, comp: Companion, peers) -> None:
             "dropped": dict(peers.table.dropped), "lockstep_timeouts": comp.peer_wait_timeouts,
             "published": peers.published,
             "seen": sorted(peers.table.peers),
-            "age_p50_s": float(np.percentile(comp.peer_ages, 50)) if comp.peer_ages else None,
-            "age_max_s": float(np.max(comp.peer_ages)) if comp.peer_ages else None},
+            "age_p50_s": comp.peer_ages.percentile(50),
+            "age_max_s": float(comp.peer_ages.max_s) if comp.peer_ages.count else None},
     }
     tmp = f"{path}.tmp"
     with open(tmp, "w", encoding="utf-8") as f:

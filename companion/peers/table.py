@@ -36,6 +36,31 @@ def shares_state_at(time_s: float, control_rate_hz: float, share_rate_hz: float 
     return t_us // period_us != (t_us - int(round(1e6 / control_rate_hz))) // period_us
 
 
+class AgeHistogram:
+    """Peer-data ages (s) in bins of ``resolution_s`` over [``low_s``, ``high_s``), ages
+    outside in the end bins: constant memory however long a real-time flight lasts.
+    Autopilot stamps are whole milliseconds, so 1 ms bins keep the ages exactly."""
+
+    def __init__(self, resolution_s: float = 1e-3, low_s: float = -1.0, high_s: float = 10.0):
+        self.resolution_s, self.low_s = resolution_s, low_s
+        self.counts = np.zeros(int(round((high_s - low_s) / resolution_s)), np.int64)
+        self.count = 0
+        self.max_s = -np.inf
+
+    def add(self, age_s: float) -> None:
+        i = int(round((age_s - self.low_s) / self.resolution_s))
+        self.counts[min(max(i, 0), len(self.counts) - 1)] += 1
+        self.count += 1
+        self.max_s = max(self.max_s, age_s)
+
+    def percentile(self, q: float) -> float | None:
+        """The smallest binned age with at least q % of the ages at or below it."""
+        if not self.count:
+            return None
+        i = int(np.searchsorted(np.cumsum(self.counts), q / 100.0 * self.count))
+        return self.low_s + i * self.resolution_s
+
+
 @dataclass
 class PeerRecord:
     state: PeerState

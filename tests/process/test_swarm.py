@@ -125,6 +125,24 @@ def test_peer_states_shared_at_a_lower_rate_in_lockstep(tmp_path):
         assert np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))) < 0.3, vid
 
 
+def test_free_running_clock_uses_the_freshest_peer_state_and_reports_its_age(tmp_path):
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["vehicles"] = d["vehicles"][:2]
+    d["simulation"]["duration_s"] = 4.0
+    d["success"] = {"goal_tolerance_m": None}
+    mission = tmp_path / "two.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", mission, "--speed", "2", "--out", tmp_path / "m", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads((tmp_path / "m" / "summary.json").read_text())
+    assert s["clock"] == "speed 2"
+    for vid, link in s["links"].items():
+        peers = link["companion"]["peers"]
+        # a peer's state is at most a few control steps old, never from the future
+        assert 0.0 <= peers["age_p50_s"] <= 0.05 and peers["age_p50_s"] <= peers["age_max_s"] < 1.0, peers
+        assert "peer data age: p50" in (tmp_path / "m" / f"companion_{vid}.log").read_text()
+
+
 # -- a SITL in this process, companions as processes ----------------------------------
 
 def _two_vehicle_mission(tmp_path, swarm="t"):

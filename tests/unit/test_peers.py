@@ -110,3 +110,16 @@ def test_share_steps_follow_the_clock_alone():
     odd = [1.003 + k * 0.01 for k in range(100)]
     assert sum(shares_state_at(t, 100.0, 25.0) for t in odd) == 25
     assert sum(shares_state_at(t, 100.0, 30.0) for t in times) == 30
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(-1500, 12000), min_size=1, max_size=300), st.sampled_from([1, 50, 99, 100]))
+def test_age_histogram_keeps_whole_millisecond_ages_exactly(ms, q):
+    from companion.peers.table import AgeHistogram
+    h = AgeHistogram()
+    for m in ms:
+        h.add(m * 1e-3)
+    inside = np.clip(np.array(ms), -1000, 9999) * 1e-3  # the end bins hold what lies beyond
+    assert h.percentile(q) == pytest.approx(np.percentile(inside, q, method="inverted_cdf"), abs=1e-12)
+    assert h.count == len(ms) and h.max_s == pytest.approx(max(ms) * 1e-3)
+    assert h.counts.nbytes == 11000 * 8  # the same for any number of ages
