@@ -321,10 +321,10 @@ class Companion:
         if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
             self.peers.pump(s.time_s, partitioned)
         elif self.lockstep and not self._link_faults:  # use the peers' states of this same step
-            def have_all():
-                return all(pid in table.peers and table.peers[pid].state.time_us >= time_us
-                           for pid in table.alive)
-            if not self.peers.wait(have_all, s.time_s, self.mission.spec.zenoh.lockstep_timeout_s):
+            def missing():
+                return sum(1 for pid in table.alive
+                           if pid not in table.peers or table.peers[pid].state.time_us < time_us)
+            if not self.peers.wait(missing, s.time_s, self.mission.spec.zenoh.lockstep_timeout_s):
                 self.peer_wait_timeouts += 1
                 if self.peer_wait_timeouts in (1, 10, 100):
                     missing = sorted(p for p in table.alive if p not in table.states_at(time_us))

@@ -256,7 +256,7 @@ def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out
         return
     table, others = peers.table, {f"V{j}" for j in range(n)} - {own}
     try:
-        if not peers.wait(lambda: others <= table.alive, 0.0, 30.0):
+        if not peers.wait(lambda: len(others - table.alive), 0.0, 30.0):
             out.put((index, None))
             return
         start = None
@@ -266,7 +266,7 @@ def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out
             t_us = (k + 1) * 10_000
             for _ in range(50):  # re-sent while a peer's subscription is still on its way
                 peers.publish(t_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-                if peers.wait(lambda: all(p in table.peers and table.peers[p].state.time_us >= t_us
+                if peers.wait(lambda: sum(p not in table.peers or table.peers[p].state.time_us < t_us
                                           for p in others), t_us * 1e-6, 0.2):
                     break
             else:

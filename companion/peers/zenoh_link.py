@@ -51,6 +51,7 @@ class ZenohPeers:
         self.prefix = f"quadswarm/{swarm}"
         self._queue: deque = deque()
         self._cond = threading.Condition()
+        self._wake_at = 1  # queue length at which a waiting loop is woken
         self.session = zenoh.open(_config(settings))
         try:
             self._pub = self.session.declare_publisher(f"{self.prefix}/vehicles/{own_id}/state")
@@ -81,7 +82,8 @@ class ZenohPeers:
     def _push(self, item) -> None:
         with self._cond:
             self._queue.append(item)
-            self._cond.notify_all()
+            if len(self._queue) >= self._wake_at:  # one wake-up per wait, not one per sample
+                self._cond.notify_all()
 
     # companion thread
     @property
@@ -106,19 +108,26 @@ class ZenohPeers:
             else:
                 self.table.on_token(peer, data)
 
-    def wait(self, condition, now: float, timeout_s: float) -> bool:
-        """Pump samples until ``condition()`` holds or ``timeout_s`` wall seconds pass."""
+    def wait(self, missing, now: float, timeout_s: float) -> bool:
+        """Pump samples until ``missing()`` (how many samples are still awaited) is 0,
+        or ``timeout_s`` wall seconds pass. Sleeps until that many have been queued."""
         deadline = time.monotonic() + timeout_s
-        while True:
-            self.pump(now)
-            if condition():
-                return True
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return False
+        try:
+            while True:
+                self.pump(now)
+                needed = missing()
+                if needed <= 0:
+                    return True
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                with self._cond:
+                    self._wake_at = needed
+                    if len(self._queue) < needed:
+                        self._cond.wait(min(remaining, 0.05))
+        finally:
             with self._cond:
-                if not self._queue:
-                    self._cond.wait(min(remaining, 0.05))
+                self._wake_at = 1
 
     def close(self) -> None:
         try:

@@ -255,11 +255,11 @@ def test_another_swarm_is_not_seen():
     b = ZenohPeers("beta", "B1", ZenohSettings(connect=[f"tcp/127.0.0.1:{base}"]), PeerTable("B1"))
     c = ZenohPeers("alpha", "A2", ZenohSettings(connect=[f"tcp/127.0.0.1:{base}"]), PeerTable("A2"))
     try:
-        def a_seen():  # state and token may arrive in either order
+        def a_missing():  # how many of A1's state and token are still to come (either order)
             a.publish(1000, [1, 2, 3], [0, 0, 0])
-            return "A1" in c.table.peers and "A1" in c.table.alive
-        assert c.wait(a_seen, 0.0, 10)
-        b.wait(lambda: False, 0.0, 0.5)
+            return ("A1" not in c.table.peers) + ("A1" not in c.table.alive)
+        assert c.wait(a_missing, 0.0, 10)
+        b.wait(lambda: 1, 0.0, 0.5)
         assert not b.table.peers and not b.table.alive
     finally:
         for p in (a, b, c):
