@@ -70,10 +70,15 @@ def _flat(d, prefix=""):
     return out
 
 
-def test_lockstep_runs_repeat_exactly(tmp_path):
-    d = yaml.safe_load((MISSIONS / "paper_static_obstacle.yaml").read_text())
+@pytest.mark.parametrize("name,share_rate_hz", [("paper_static_obstacle.yaml", None),
+                                                 ("paper_reconfiguration.yaml", None),
+                                                 ("paper_reconfiguration.yaml", 25.0)])
+def test_lockstep_runs_repeat_exactly(tmp_path, name, share_rate_hz):
+    """Also with four companions avoiding each other over Zenoh (Q1-Q2 start inside d)."""
+    d = yaml.safe_load((MISSIONS / name).read_text())
     d["simulation"]["duration_s"] = 12.0
     d["success"] = {"goal_tolerance_m": None}
+    d.setdefault("zenoh", {})["share_rate_hz"] = share_rate_hz
     mission = tmp_path / "short.yaml"
     mission.write_text(yaml.safe_dump(d))
     figures = []
