@@ -100,6 +100,7 @@ class Companion:
         self._said_missing = False
         sim = mission.spec.simulation
         self.control_rate = sim.control_rate_hz
+        self.share_rate = mission.spec.zenoh.share_rate_hz  # None: every control step
         self.duration = sim.duration_s
         self.model = controller_model(mission)
         self.yaw = yaw_gains(mission)
@@ -313,7 +314,7 @@ class Companion:
                      f"t={s.time_s - self.t0:.2f} s")
         table = self.peers.table
         time_us = int(round(s.time_s * 1e6))
-        share = shares_state_at(s.time_s, self.control_rate, self.mission.spec.zenoh.share_rate_hz)
+        share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
         if share and not partitioned:
             R = quat_to_rotation(s.attitude)
             self.peers.publish(time_us, displaced_point(m, s.position, R),
@@ -321,13 +322,11 @@ class Companion:
         if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
             self.peers.pump(s.time_s, partitioned)
         elif self.lockstep and not self._link_faults:  # use the peers' states of this same step
-            def missing():
-                return sum(1 for pid in table.alive
-                           if pid not in table.peers or table.peers[pid].state.time_us < time_us)
-            if not self.peers.wait(missing, s.time_s, self.mission.spec.zenoh.lockstep_timeout_s):
+            if not self.peers.wait(lambda: len(table.missing_states(time_us, table.alive)), s.time_s,
+                                   self.mission.spec.zenoh.lockstep_timeout_s):
                 self.peer_wait_timeouts += 1
                 if self.peer_wait_timeouts in (1, 10, 100):
-                    missing = sorted(p for p in table.alive if p not in table.states_at(time_us))
+                    missing = table.missing_states(time_us, table.alive)
                     self.log(f"lockstep: no state of {missing} for t={s.time_s:.3f} s within "
                              f"{self.mission.spec.zenoh.lockstep_timeout_s:g} s wall "
                              f"(count {self.peer_wait_timeouts})")

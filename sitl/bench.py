@@ -246,9 +246,10 @@ def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out
     peer's state of the same step, as a companion does, with no MAVLink and no control."""
     from companion.peers.table import PeerTable
     from companion.peers.zenoh_link import ZenohPeers, ZenohSettings
-    own, zenoh_base = f"V{index}", base + 20  # the runner's layout (free_port_base)
-    settings = ZenohSettings(listen=[f"tcp/127.0.0.1:{zenoh_base + index}"],
-                             connect=[f"tcp/127.0.0.1:{zenoh_base}"] if index else [])
+    from sitl.ports import ZENOH_PORT_OFFSET, embedded_zenoh_endpoints
+    own = f"V{index}"
+    listen, connect = embedded_zenoh_endpoints(base + ZENOH_PORT_OFFSET, index)  # the runner's layout
+    settings = ZenohSettings(listen=listen, connect=connect)
     try:
         peers = ZenohPeers(f"exchange{n}-{base}", own, settings, PeerTable(own))
     except Exception:  # noqa: BLE001 - a port taken meanwhile: no figure, not a hang
@@ -266,8 +267,7 @@ def _exchange_worker(index: int, n: int, base: int, steps: int, warmup: int, out
             t_us = (k + 1) * 10_000
             for _ in range(50):  # re-sent while a peer's subscription is still on its way
                 peers.publish(t_us, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-                if peers.wait(lambda: sum(p not in table.peers or table.peers[p].state.time_us < t_us
-                                          for p in others), t_us * 1e-6, 0.2):
+                if peers.wait(lambda: len(table.missing_states(t_us, others)), t_us * 1e-6, 0.2):
                     break
             else:
                 out.put((index, None))

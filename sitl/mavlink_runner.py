@@ -22,7 +22,7 @@ from sitl.autopilot import Mode
 from sitl.dynamics import rotation_matrices
 from sitl.inproc import RunResult
 from sitl.mavlink_server import SitlServer
-from sitl.ports import local_port_offset
+from sitl.ports import ZENOH_PORT_OFFSET, embedded_zenoh_endpoints, local_port_offset
 from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
 
 CONNECT_TIMEOUT_S = 30.0
@@ -48,9 +48,9 @@ def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report,
         cmd += ["--report", str(report)]
     z = spec.zenoh
     if not z.listen and not z.connect and z.mode == "peer":  # embedded: arrange loopback endpoints
-        cmd += ["--zenoh-listen", f"tcp/127.0.0.1:{zenoh_base + index}"]
-        if index > 0:
-            cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{zenoh_base}"]
+        listen, connect = embedded_zenoh_endpoints(zenoh_base, index)
+        cmd += [a for ep in listen for a in ("--zenoh-listen", ep)]
+        cmd += [a for ep in connect for a in ("--zenoh-connect", ep)]
     out = None
     if log_dir is not None:  # one log per companion in the run directory
         out = open(log_dir / f"companion_{vid}.log", "w", encoding="utf-8")
@@ -111,7 +111,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     wall_end = None
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
-        zenoh_base = spec.zenoh.port_base if port_base is None else port_base + 20
+        zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
         procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
                         busy)
                  for i in range(len(ids))]

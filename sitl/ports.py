@@ -6,6 +6,15 @@ import random
 import socket
 
 
+ZENOH_PORT_OFFSET = 20  # with --port-base P, vehicle i's Zenoh peer listens on P + 20 + i (TCP)
+
+
+def embedded_zenoh_endpoints(zenoh_base: int, index: int) -> tuple[list[str], list[str]]:
+    """(listen, connect) of vehicle ``index`` in the embedded default: each listens on
+    zenoh_base + index and connects to vehicle 0 (gossip scouting does the rest)."""
+    return [f"tcp/127.0.0.1:{zenoh_base + index}"], ([f"tcp/127.0.0.1:{zenoh_base}"] if index else [])
+
+
 def local_port_offset(vehicles: int) -> int:
     """With ``--port-base P`` the SITL sends from P + this + i (past the offboard ports)."""
     return max(40, vehicles)
@@ -20,7 +29,7 @@ def free_port_base(vehicles: int = 1) -> int:
         socks = []
         try:
             for i in range(vehicles):
-                for p, kind in ((base + i, socket.SOCK_DGRAM), (base + 20 + i, socket.SOCK_STREAM),
+                for p, kind in ((base + i, socket.SOCK_DGRAM), (base + ZENOH_PORT_OFFSET + i, socket.SOCK_STREAM),
                                 (base + local + i, socket.SOCK_DGRAM)):
                     s = socket.socket(socket.AF_INET, kind)
                     socks.append(s)

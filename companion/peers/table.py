@@ -148,6 +148,7 @@ class PeerTable:
         """A sample that a zenoh_partition fault keeps from this companion."""
         self._drop("partition")
 
-    def states_at(self, time_us: int) -> set:
-        """Peers whose latest sample carries exactly this time stamp (lockstep)."""
-        return {pid for pid, rec in self.peers.items() if rec.state.time_us == time_us}
+    def missing_states(self, time_us: int, ids) -> list[str]:
+        """Those of ``ids`` with no sample stamped ``time_us`` or later yet (lockstep)."""
+        return sorted(pid for pid in ids
+                      if pid not in self.peers or self.peers[pid].state.time_us < time_us)
