@@ -332,8 +332,9 @@ class Companion:
                              f"(count {self.peer_wait_timeouts})")
         else:  # real time: the freshest state; its age (same time base assumed) is logged
             self.peers.pump(s.time_s, partitioned)
-            for rec in table.peers.values():
-                self.peer_ages.add(s.time_s - rec.state.time_us * 1e-6)
+            if self.phase is Phase.ENGAGED:  # the ages of the data the control uses
+                for rec in table.peers.values():
+                    self.peer_ages.add(s.time_s - rec.state.time_us * 1e-6)
         table.note_status_changes(s.time_s)
         for kind, pid in table.events:
             self.log(f"peer {pid}: {kind}")
