@@ -32,9 +32,9 @@ import numpy as np
 import yaml
 
 from companion.mission import load_mission, parse_mission
-from sitl import kernels
-from sitl.dynamics import QuadrotorDynamics, initial_state
-from sitl.inner_loop import InnerLoop
+from sitl.vehicle import kernels
+from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state
+from sitl.vehicle.inner_loop import InnerLoop
 
 DT = 0.002  # s, the SITL's physics step (500 Hz)
 ROOT = Path(__file__).resolve().parent.parent
@@ -191,8 +191,8 @@ def _grid_spec(n: int, duration_s: float) -> dict:
 
 
 def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
-    from sitl.mavlink_runner import run_mavlink
-    from sitl.mavlink_server import TickTiming
+    from sitl.runner.mavlink_run import run_mavlink
+    from sitl.mavlink.server import TickTiming
     from sitl.ports import free_port_base
 
     path = _mission_file(spec, tmp, spec["name"])
@@ -365,7 +365,7 @@ def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
 
 def sitl_memory_per_vehicle() -> dict:
     """Python heap of the SITL autopilots (tracemalloc), marginal per vehicle, 1 -> 16."""
-    from sitl.mavlink_server import SitlServer
+    from sitl.mavlink.server import SitlServer
     from sitl.ports import free_port_base
     sizes = {}
     for n in (1, 16):
@@ -377,7 +377,7 @@ def sitl_memory_per_vehicle() -> dict:
         sizes[n] = tracemalloc.get_traced_memory()[0]
         tracemalloc.stop()
         server.close()
-    from sitl.series import DERIVED_FIELDS, SERIES_FIELDS
+    from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS
     floats = sum(int(np.prod(shape)) for k, shape in SERIES_FIELDS.items() if k not in DERIVED_FIELDS)
     return {"sitl_kb_per_vehicle": (sizes[16] - sizes[1]) / 15 / 1024,
             "recorded_series_mb_per_vehicle_per_100_s": floats * 8 * 100 * 100 / 1e6}

@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser(
         "run", help="run a mission and write summary.json, time series and the resolved mission",
         description="Run MISSION and write DIR/summary.json, DIR/<vehicle>.csv (see "
-                    "sitl/series.py for the columns) and DIR/mission.yaml (the mission as run, "
+                    "sitl/runner/series.py for the columns) and DIR/mission.yaml (the mission as run, "
                     "every default filled in).",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     run.add_argument("mission", type=Path, help="mission YAML file (see mission_configs/)")
@@ -231,8 +231,8 @@ def _run(args) -> int:
         f"# {args.mission} as run, every default filled in\n"
         + yaml.safe_dump(mission.spec.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
 
-    from sitl.series import SeriesRecorder
-    from sitl.summary import summarize
+    from sitl.runner.series import SeriesRecorder
+    from sitl.runner.summary import summarize
 
     recorder = SeriesRecorder(out, mission.vehicle_ids, mission.obstacles)
     quiet = args.quiet or args.json
@@ -241,19 +241,19 @@ def _run(args) -> int:
               f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
               file=sys.stderr)
         if args.transport == "mavlink":
-            from sitl import kernels
+            from sitl.vehicle import kernels
             if kernels.rate_mode_tick_compiled is None:
                 print("physics: the numpy path (numba is not installed; pip install -e '.[fast]' "
                       "for the compiled kernel, several times faster)", file=sys.stderr)
     extra = {}
-    from sitl.progress import RunProgress
+    from sitl.runner.progress import RunProgress
     progress = RunProgress(mission, enabled=not quiet)
     with _sigterm_as_interrupt(), contextlib.closing(progress):
         if args.transport == "inproc":
-            from sitl.inproc import run_inproc
+            from sitl.runner.inproc import run_inproc
             result = run_inproc(mission, recorder, progress)
         else:
-            from sitl.mavlink_runner import RunError, run_mavlink
+            from sitl.runner.mavlink_run import RunError, run_mavlink
             lockstep = args.speed is None
             try:
                 result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
@@ -265,7 +265,7 @@ def _run(args) -> int:
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
                                                          "transport": args.transport, "failures": [str(exc)]})
                 return EXIT_FAILED
-            from sitl import kernels
+            from sitl.vehicle import kernels
             extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
                      "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
     if result.stopped_by is not None:
@@ -288,7 +288,7 @@ def _plot(run_dir: Path, compare: Path | None, quiet: bool = False) -> int:
         if not (d / "mission.yaml").is_file():
             return _bad(f"{d}: not a run directory (no mission.yaml); expected the --out of quadswarm run")
     try:
-        from sitl.plots import make_figures
+        from sitl.runner.plots import make_figures
     except ImportError as exc:
         return _bad(f"quadswarm plot: needs matplotlib ({exc.name}); pip install 'quadswarm[plot]'")
     paths = make_figures(run_dir, compare)
@@ -312,7 +312,7 @@ def _sigterm_as_interrupt():
 
 def _sitl(args) -> int:
     from companion.mission import MissionError, load_mission
-    from sitl.mavlink_server import SitlServer
+    from sitl.mavlink.server import SitlServer
     from sitl.ports import local_port_offset
 
     try:

@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from conftest import MISSIONS
-from sitl.pytest_plugin import as_in_a_terminal
-from sitl.series import COLUMNS
+from sitl.testing.pytest_plugin import as_in_a_terminal
+from sitl.runner.series import COLUMNS
 
 SUMMARY_KEYS = {"mission", "passed", "transport", "sim_time_s", "wall_time_s", "real_time_factor",
                 "vehicles", "pairs", "obstacles", "failures"}
@@ -79,7 +79,7 @@ def test_bad_mission_exits_2_without_traceback(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-from sitl.pytest_plugin import _wait_for  # noqa: E402
+from sitl.testing.pytest_plugin import _wait_for  # noqa: E402
 
 
 @pytest.mark.slow

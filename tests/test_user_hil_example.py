@@ -39,8 +39,8 @@ def test_my_whole_mission_passes(swarm):
 
 def test_my_companion_rides_out_a_bad_link(sitl, companion, mavlink_link, wait_for):
     """20 % loss, 10 +- 5 ms delay, 5 % duplicates on the link, then a 1.5 s blackout."""
-    from sitl.link_proxy import Impairment
-    from sitl.pytest_plugin import free_port_base
+    from sitl.testing.link_proxy import Impairment
+    from sitl.testing.pytest_plugin import free_port_base
     companion_port = free_port_base()
     proxy, proxy_port = mavlink_link(companion_port, Impairment(drop=0.2, delay_s=0.01, jitter_s=0.005,
                                                                 duplicate=0.05))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from companion.mission import MissionError, parse_mission
-from sitl.inproc import run_inproc
+from sitl.runner.inproc import run_inproc
 
 pytestmark = pytest.mark.slow
 

@@ -5,8 +5,8 @@ import pytest
 
 from companion.mission import load_mission
 from conftest import MISSIONS
-from sitl.inproc import run_inproc
-from sitl.summary import summarize
+from sitl.runner.inproc import run_inproc
+from sitl.runner.summary import summarize
 
 pytestmark = pytest.mark.slow
 

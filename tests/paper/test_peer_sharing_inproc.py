@@ -5,7 +5,7 @@ import yaml
 
 from companion.mission import parse_mission
 from conftest import MISSIONS
-from sitl.inproc import run_inproc
+from sitl.runner.inproc import run_inproc
 
 
 def reconfiguration(seconds, share_rate_hz=None):

@@ -19,7 +19,7 @@ def port_base():
 def sitl_thread(port_base):
     """A SitlServer for a one-vehicle mission, running at 4x real time in a thread."""
     from companion.mission import load_mission
-    from sitl.mavlink_server import SitlServer
+    from sitl.mavlink.server import SitlServer
 
     servers = []
 

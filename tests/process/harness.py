@@ -8,8 +8,8 @@ from pymavlink import mavutil  # noqa: E402
 
 
 # one implementation of each, in the plugin users get too
-from sitl.pytest_plugin import _wait_for as wait_for  # noqa: E402,F401
-from sitl.pytest_plugin import free_port_base  # noqa: E402,F401
+from sitl.testing.pytest_plugin import _wait_for as wait_for  # noqa: E402,F401
+from sitl.testing.pytest_plugin import free_port_base  # noqa: E402,F401
 
 
 class Client:

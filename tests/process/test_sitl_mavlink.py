@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from harness import Client, wait_for
-from sitl.autopilot import Mode
+from sitl.autopilot.machine import Mode
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -181,7 +181,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_frames(port_base, tmp_path)
     from companion.link.signing import enable_signing, load_key
     from companion.mission import parse_mission
     from conftest import MISSIONS as M
-    from sitl.mavlink_server import SitlServer
+    from sitl.mavlink.server import SitlServer
     key_file = tmp_path / "key.txt"
     key_file.write_text("correct horse battery staple\n")
     d = yaml.safe_load((M / "paper_circle.yaml").read_text())
@@ -226,7 +226,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_frames(port_base, tmp_path)
 
 def test_a_ticks_telemetry_comes_in_one_datagram_of_whole_messages(sitl_thread, port_base):
     """As ArduPilot packs UDP: several messages per datagram, never one split across two."""
-    from sitl.mavlink_server import BUNDLE_MAX_BYTES
+    from sitl.mavlink.server import BUNDLE_MAX_BYTES
     sitl_thread()
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port_base))

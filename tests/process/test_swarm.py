@@ -12,10 +12,10 @@ import pytest
 import yaml
 
 from conftest import MISSIONS
-from sitl.pytest_plugin import as_in_a_terminal
+from sitl.testing.pytest_plugin import as_in_a_terminal
 from harness import free_port_base, wait_for
-from sitl.autopilot import Mode
-from sitl.series import read_series
+from sitl.autopilot.machine import Mode
+from sitl.runner.series import read_series
 
 pytestmark = pytest.mark.slow
 
@@ -52,7 +52,7 @@ def test_mavlink_circle_follows_the_inproc_run(tmp_path):
     assert len(stamps) > 12000
     assert 1 / np.median(np.diff(stamps)) == pytest.approx(100.0, rel=0.01)
     # the figures, as documented
-    from sitl.plots import FIGURES
+    from sitl.runner.plots import FIGURES
     r = quadswarm("plot", tmp_path / "m")
     assert r.returncode == 0, r.stderr
     for name in FIGURES:
@@ -163,7 +163,7 @@ def _two_vehicle_mission(tmp_path, swarm="t"):
 class Stack:
     def __init__(self, mission_path, n, speed=2.0):
         from companion.mission import load_mission
-        from sitl.mavlink_server import SitlServer
+        from sitl.mavlink.server import SitlServer
         self.base = free_port_base()
         self.mission = load_mission(mission_path)
         self.server = SitlServer(self.mission, speed=speed, offboard_port_base=self.base,
@@ -341,7 +341,7 @@ def test_a_crashed_companion_fails_the_run_with_its_name_and_code(tmp_path):
 def test_companion_flies_from_attitude_and_position_streams(tmp_path):
     """The ArduPilot state path (no ODOMETRY), against the SITL."""
     from companion.mission import load_mission
-    from sitl.mavlink_server import SitlServer
+    from sitl.mavlink.server import SitlServer
     base = free_port_base()
     mission = load_mission(MISSIONS / "paper_circle.yaml")
     server = SitlServer(mission, lockstep=True, offboard_port_base=base, local_port_base=base + 40,

@@ -7,7 +7,7 @@ from companion.control.saturated import (closed_loop_e2_dot, control, displaced_
                                          displaced_point_velocity, lyapunov_v1, swing_term,
                                          yaw_torque, YawGains)
 from companion.frames import cross, quat_to_rotation
-from sitl.dynamics import QuadrotorDynamics
+from sitl.vehicle.dynamics import QuadrotorDynamics
 
 
 def _random_state(rng):

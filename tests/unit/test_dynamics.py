@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from companion.frames import quat_to_rotation
-from sitl.dynamics import QuadrotorDynamics, initial_state
+from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state
 
 
 def random_states(rng, n):
@@ -132,7 +132,7 @@ def test_motor_lag_is_first_order(airframe):
 def test_motor_lag_is_exact_for_the_rotors_and_fourth_order_for_the_body(airframe):
     """The lag is solved exactly at the RK4 stage times: rotor speeds match the
     closed form, and the rigid body still converges at fourth order."""
-    from sitl.dynamics import lag_substeps
+    from sitl.vehicle.dynamics import lag_substeps
     assert lag_substeps(0.002, 0.005) == 4 and lag_substeps(0.0005, 0.005) == 1
     x0 = initial_state([[0, 0, -100]])
     x0[0, 13:17] = 400.0

@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from sitl import kernels
-from sitl.dynamics import initial_state
-from sitl.inner_loop import InnerLoop
-from sitl.rate_loop import RateLoopGains
+from sitl.vehicle import kernels
+from sitl.vehicle.dynamics import initial_state
+from sitl.vehicle.inner_loop import InnerLoop
+from sitl.vehicle.rate_loop import RateLoopGains
 
 BACKENDS = ["python"] + (["compiled"] if kernels.rate_mode_tick_compiled is not None else [])
 

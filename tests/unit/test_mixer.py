@@ -1,6 +1,6 @@
 import numpy as np
 
-from sitl.mixer import Mixer
+from sitl.vehicle.mixer import Mixer
 
 
 def test_round_trip_of_feasible_wrenches(airframe, rng):

@@ -1,9 +1,9 @@
 """The autopilot's inner loop for N vehicles over one control tick.
 
-Per physics step: body-rate PID (:mod:`sitl.rate_loop`) -> mixer
-(:mod:`sitl.mixer`) -> RK4 dynamics (:mod:`sitl.dynamics`). Two back ends
+Per physics step: body-rate PID (:mod:`sitl.vehicle.rate_loop`) -> mixer
+(:mod:`sitl.vehicle.mixer`) -> RK4 dynamics (:mod:`sitl.vehicle.dynamics`). Two back ends
 compute the same thing: ``numpy`` (the readable reference) and ``compiled``
-(:mod:`sitl.kernels`, needs the optional numba). ``auto`` takes the compiled
+(:mod:`sitl.vehicle.kernels`, needs the optional numba). ``auto`` takes the compiled
 one when numba is installed.
 """
 
@@ -12,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from companion.model import Airframe
-from sitl import kernels
-from sitl.dynamics import QuadrotorDynamics
-from sitl.mixer import Mixer
-from sitl.rate_loop import RateLoop, RateLoopGains
+from sitl.vehicle import kernels
+from sitl.vehicle.dynamics import QuadrotorDynamics
+from sitl.vehicle.mixer import Mixer
+from sitl.vehicle.rate_loop import RateLoop, RateLoopGains
 
 BACKENDS = ("auto", "numpy", "compiled", "python")
 

@@ -73,7 +73,7 @@ class SitlHandle:
 
     def __init__(self, mission_path: Path, speed: float, lockstep: bool, offboard_port_base=None):
         from companion.mission import load_mission
-        from sitl.mavlink_server import SitlServer
+        from sitl.mavlink.server import SitlServer
         self.mission_path = mission_path
         self.mission = load_mission(mission_path)
         self.port_base = free_port_base()
@@ -204,7 +204,7 @@ def zenoh_partition():
 def mavlink_link():
     """start(companion_port, Impairment) -> (LinkProxy, proxy_port): start the SITL with
     ``send_to_port=proxy_port`` and the companion on ``udpin:127.0.0.1:<companion_port>``."""
-    from sitl.link_proxy import Impairment, LinkProxy
+    from sitl.testing.link_proxy import Impairment, LinkProxy
     proxies = []
 
     def start(companion_port: int, impairment: Impairment | None = None, seed: int = 0):

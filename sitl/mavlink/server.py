@@ -30,11 +30,11 @@ from companion.control.saturated import (control, displaced_point, displaced_poi
 from companion.frames import GRAVITY, euler_from_rotation, quat_to_rotation
 from companion.link.mavlink_codec import mavlink, new_codec, reset_parser
 from companion.link.signing import enable_signing
-from sitl.autopilot import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
+from sitl.autopilot.machine import (MAV_RESULT_ACCEPTED, MAV_RESULT_UNSUPPORTED, Autopilot, Output,
                             Params, Setpoint)
-from sitl.dynamics import initial_state, rotation_matrices
-from sitl.faults import FaultSchedule
-from sitl.inner_loop import InnerLoop
+from sitl.vehicle.dynamics import initial_state, rotation_matrices
+from sitl.testing.faults import FaultSchedule
+from sitl.vehicle.inner_loop import InnerLoop
 
 MAV_COMP_ID_AUTOPILOT1 = 1
 EARTH_RADIUS_M = 6378137.0

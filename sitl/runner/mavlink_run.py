@@ -18,12 +18,12 @@ import numpy as np
 
 from companion.control.guidance import controller_model
 from companion.control.saturated import displaced_point, displaced_point_velocity
-from sitl.autopilot import Mode
-from sitl.dynamics import rotation_matrices
-from sitl.inproc import RunResult
-from sitl.mavlink_server import SitlServer
+from sitl.autopilot.machine import Mode
+from sitl.vehicle.dynamics import rotation_matrices
+from sitl.runner.inproc import RunResult
+from sitl.mavlink.server import SitlServer
 from sitl.ports import ZENOH_PORT_OFFSET, embedded_zenoh_endpoints, local_port_offset
-from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
+from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
 
 CONNECT_TIMEOUT_S = 30.0
 BUSY_WAIT_S = 0.002  # lockstep, when every process has a core: poll before sleeping

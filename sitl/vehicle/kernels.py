@@ -1,7 +1,7 @@
 """A fused, compiled form of one autopilot tick: rate loop -> mixer -> RK4 steps.
 
-The numpy modules (:mod:`sitl.rate_loop`, :mod:`sitl.mixer`,
-:mod:`sitl.dynamics`) are the reference. This file writes the same arithmetic
+The numpy modules (:mod:`sitl.vehicle.rate_loop`, :mod:`sitl.vehicle.mixer`,
+:mod:`sitl.vehicle.dynamics`) are the reference. This file writes the same arithmetic
 as scalar loops over vehicles, which numba (optional extra ``fast``) compiles;
 numpy's per-call cost then disappears for small batches. Without numba the
 functions still run as plain Python (slowly), which the tests use to hold
@@ -60,7 +60,7 @@ def _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, eff, inv_m, J, inv_J
 
 
 def _mix(wrench, inv_a, w2_max, out):
-    """Rotor speeds for one wrench, as :class:`sitl.mixer.Mixer` (yaw given up first)."""
+    """Rotor speeds for one wrench, as :class:`sitl.vehicle.mixer.Mixer` (yaw given up first)."""
     bad = False
     for j in range(4):
         w2 = inv_a[j, 0] * wrench[0] + inv_a[j, 1] * wrench[1] + inv_a[j, 2] * wrench[2] \

@@ -19,10 +19,10 @@ from companion.control.prediction import predict_state
 from companion.control.saturated import (control, displaced_point,
                                          displaced_point_velocity, yaw_torque)
 from companion.peers.table import shares_state_at
-from sitl.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
-from sitl.faults import FaultSchedule
-from sitl.mixer import Mixer
-from sitl.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
+from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.testing.faults import FaultSchedule
+from sitl.vehicle.mixer import Mixer
+from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
 
 
 @dataclass

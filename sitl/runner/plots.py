@@ -21,7 +21,7 @@ import numpy as np
 import yaml
 
 from companion.frames import ned_to_enu
-from sitl.series import read_series
+from sitl.runner.series import read_series
 
 FIGURES = ("fig3_errors.png", "fig4_attitude.png", "fig5_paths_enu.png",
            "fig6_pair_distances.png", "fig7_obstacle_distance.png")
