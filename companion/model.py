@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.frames import GRAVITY
+from companion.frames import GRAVITY, cross
 
 # Rotor arm directions (unit vectors in body FRD) and yaw-moment signs.
 # "plus" is the paper's eq (3): tau_x = (k3 w3^2 - k1 w1^2) l and
@@ -71,3 +71,14 @@ class Airframe:
     def hover_thrust_fraction(self) -> float:
         """m g over the maximum total thrust: the normalised hover thrust."""
         return self.mass * GRAVITY / self.max_total_thrust
+
+
+def displaced_point(delta: float, p_c, R):
+    """p_o = p_c + R Delta^b with Delta^b = [0, 0, delta] (eq 8): the point the mission flies."""
+    return np.asarray(p_c) + delta * np.asarray(R)[..., :, 2]
+
+
+def displaced_point_velocity(delta: float, R, v_b, w):
+    """p_o_dot = R (v^b + w x Delta^b) (eq 9)."""
+    v_o_b = np.asarray(v_b) + cross(w, np.array([0.0, 0.0, delta]))
+    return np.einsum("...ij,...j->...i", R, v_o_b)

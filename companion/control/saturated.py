@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from companion import model as airframe_model
 from companion.frames import GRAVITY, cross
 
 
@@ -46,14 +47,13 @@ class ControllerModel:
 
 
 def displaced_point(model: ControllerModel, p_c, R):
-    """p_o = p_c + R Delta^b (eq 8)."""
-    return np.asarray(p_c) + model.delta * np.asarray(R)[..., :, 2]
+    """p_o (eq 8) with the controller's Delta."""
+    return airframe_model.displaced_point(model.delta, p_c, R)
 
 
 def displaced_point_velocity(model: ControllerModel, R, v_b, w):
-    """p_o_dot = R (v^b + w x Delta^b) (eq 9)."""
-    v_o_b = np.asarray(v_b) + cross(w, model.delta_b)
-    return np.einsum("...ij,...j->...i", R, v_o_b)
+    """p_o_dot (eq 9) with the controller's Delta."""
+    return airframe_model.displaced_point_velocity(model.delta, R, v_b, w)
 
 
 def saturation_term(model: ControllerModel, e1, e2):

@@ -16,8 +16,7 @@ import time
 
 import numpy as np
 
-from companion.control.guidance import controller_model
-from companion.control.saturated import displaced_point, displaced_point_velocity
+from companion.model import displaced_point, displaced_point_velocity
 from sitl.autopilot.machine import Mode
 from sitl.vehicle.dynamics import rotation_matrices
 from sitl.runner.inproc import RunResult
@@ -98,7 +97,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     if progress is not None:
         server.on_event = lambda i, text: progress.event(
             server.t if server.mission_t0 is None else server.mission_t, f"{ids[i]}: {text}")
-    model = controller_model(mission)
+    delta = mission.spec.controller.delta_m
     sim = spec.simulation
     ticks = int(round(sim.duration_s * sim.control_rate_hz))
     log_every = int(round(sim.control_rate_hz / sim.log_rate_hz))
@@ -149,7 +148,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 break
 
             def record(k=k):  # the state of t_k, as the telemetry just sent reports it
-                _record_state(server, rec, k, model, mission, k / sim.control_rate_hz)
+                _record_state(server, rec, k, delta, mission, k / sim.control_rate_hz)
                 if progress is not None:
                     progress.update(k / sim.control_rate_hz, rec["p_o"][k], rec["p_d"][k])
                 if recorder is not None and k % log_every == 0:
@@ -197,12 +196,12 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     return result, links
 
 
-def _record_state(server, rec, k, model, mission, t_mission) -> None:
+def _record_state(server, rec, k, delta, mission, t_mission) -> None:
     x = server.x
     R = rotation_matrices(x)
     rec["p_c"][k] = x[:, 0:3]
-    rec["p_o"][k] = displaced_point(model, x[:, 0:3], R)
-    rec["v_o"][k] = displaced_point_velocity(model, R, x[:, 3:6], x[:, 10:13])
+    rec["p_o"][k] = displaced_point(delta, x[:, 0:3], R)
+    rec["v_o"][k] = displaced_point_velocity(delta, R, x[:, 3:6], x[:, 10:13])
     rec["q"][k] = x[:, 6:10]
     rec["omega"][k] = x[:, 10:13]
     rec["p_d"][k] = [v.reference(t_mission)[0] for v in mission.vehicles]
