@@ -47,8 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args) -> int:
+    from companion import logs
+    from companion.core.phases import EXIT_BAD_INPUT
     from companion.mission import MissionError, load_mission
-    from companion.runtime import EXIT_BAD_INPUT, run_companion
+    from companion.process import run_companion
 
     try:
         mission = load_mission(args.mission)
@@ -56,6 +58,7 @@ def run(args) -> int:
     except MissionError as exc:
         print(exc, file=sys.stderr)
         return EXIT_BAD_INPUT
+    logs.setup(args.vehicle)
     stopping = []
 
     def on_signal(signum, frame):
@@ -64,7 +67,7 @@ def run(args) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     from companion.peers.zenoh_link import ZenohSettings
-    z = mission.spec.zenoh
+    z = mission.flight.zenoh
     settings = ZenohSettings(mode=args.zenoh_mode or z.mode,
                              listen=args.zenoh_listen if args.zenoh_listen is not None else z.listen,
                              connect=args.zenoh_connect if args.zenoh_connect is not None else z.connect,

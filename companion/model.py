@@ -73,6 +73,14 @@ class Airframe:
         return self.mass * GRAVITY / self.max_total_thrust
 
 
+AIRBORNE_HEIGHT_M = 0.2  # the centre of mass this far above the ground (NED z = 0): airborne
+
+
+def airborne(p_c) -> np.ndarray | bool:
+    """The one airborne rule: the centre of mass more than AIRBORNE_HEIGHT_M up (NED)."""
+    return np.asarray(p_c)[..., 2] < -AIRBORNE_HEIGHT_M
+
+
 def displaced_point(delta: float, p_c, R):
     """p_o = p_c + R Delta^b with Delta^b = [0, 0, delta] (eq 8): the point the mission flies."""
     return np.asarray(p_c) + delta * np.asarray(R)[..., :, 2]

@@ -42,6 +42,10 @@ class Guidance:
         if self._static:
             self._goals = np.array([v.goal for v in self.vehicles], float)
 
+    def restart(self) -> None:
+        """The reference filter starts again where the vehicles are, at the next reference."""
+        self._generator = None
+
     def desired(self, t: float):
         """(p_d, p_d_dot, p_d_ddot), each (N, 3), at time t."""
         if self._static:

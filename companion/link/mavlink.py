@@ -148,9 +148,10 @@ class MavlinkLink:
                                          mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE)
             self._last_own_hb = now
 
-    def command(self, command: int, *params: float) -> None:
+    def command(self, command: int, *params: float, confirmation: int = 0) -> None:
         p = list(params) + [0.0] * (7 - len(params))
-        self.conn.mav.command_long_send(self.target_system, self.target_component, command, 0, *p)
+        self.conn.mav.command_long_send(self.target_system, self.target_component, command,
+                                        confirmation, *p)
         self.stats.tx_commands += 1
 
     def set_message_interval(self, msg_id: int, rate_hz: float) -> None:

@@ -13,6 +13,7 @@ from pydantic import ValidationError
 
 from companion.frames import enu_to_ned
 from companion.model import Airframe
+from companion.mission.flight import FlightPlan
 from companion.mission.schema import AirframeSpec, MissionSpec
 
 __all__ = ["MissionError", "Mission", "Vehicle", "load_mission", "parse_mission", "load_airframe"]
@@ -108,6 +109,11 @@ class Mission:
     vehicles: tuple[Vehicle, ...]
     obstacle_ids: tuple[str, ...]
     obstacles: np.ndarray  # (K, 3) NED, m
+
+    @property
+    def flight(self) -> FlightPlan:
+        """What a companion flying a vehicle reads of this mission."""
+        return FlightPlan.of(self.spec)
 
     @property
     def vehicle_ids(self) -> list[str]:

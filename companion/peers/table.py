@@ -80,7 +80,8 @@ class PeerTable:
     events: list = field(default_factory=list)  # (kind, peer id) for the log
     _status: dict = field(default_factory=dict)  # last status reported per peer
 
-    def _drop(self, reason: str) -> None:
+    def note_dropped(self, reason: str) -> None:
+        """Count a sample dropped for ``reason`` (the report's ``dropped``)."""
         self.dropped[reason] = self.dropped.get(reason, 0) + 1
 
     def on_token(self, peer_id: str, present: bool) -> None:
@@ -102,11 +103,11 @@ class PeerTable:
         try:
             state = decode(payload, expected_id=key_id)
         except PayloadError as exc:
-            self._drop(exc.reason)
+            self.note_dropped(exc.reason)
             return None
         rec = self.peers.get(key_id)
         if rec is not None and state.time_us < rec.state.time_us:
-            self._drop("out_of_order")
+            self.note_dropped("out_of_order")
             return None
         self.peers[key_id] = PeerRecord(state, now, alive=True)
         return state
@@ -143,10 +144,6 @@ class PeerTable:
             if self._status.get(pid, "fresh") != status:
                 self.events.append((status, pid))
             self._status[pid] = status
-
-    def drop_partitioned(self) -> None:
-        """A sample that a zenoh_partition fault keeps from this companion."""
-        self._drop("partition")
 
     def missing_states(self, time_us: int, ids) -> list[str]:
         """Those of ``ids`` with no sample stamped ``time_us`` or later yet (lockstep)."""

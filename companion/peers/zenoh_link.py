@@ -44,6 +44,15 @@ def _config(settings: ZenohSettings):
     return cfg
 
 
+def apply_sample(table: PeerTable, sample, now: float) -> None:
+    """One sample of :meth:`ZenohPeers.take` into the table, at own autopilot time ``now``."""
+    kind, peer, data = sample
+    if kind == "state":
+        table.on_payload(peer, data, now)
+    else:
+        table.on_token(peer, data)
+
+
 class ZenohPeers:
     def __init__(self, swarm: str, own_id: str, settings: ZenohSettings, table: PeerTable):
         import zenoh
@@ -94,19 +103,20 @@ class ZenohPeers:
         self._seq += 1
         self._pub.put(encode(self.table.own_id, self._seq, time_us, position, velocity))
 
-    def pump(self, now: float, partitioned: bool = False) -> None:
-        """Apply queued samples; with ``partitioned`` (a fault), state samples are dropped."""
+    def take(self):
+        """The queued samples, oldest first, as ``(kind, peer id, data)``: ``("state", id,
+        payload)`` or ``("alive", id, present)``; each leaves the queue as it is taken."""
         while True:
             with self._cond:
                 if not self._queue:
                     return
-                kind, peer, data = self._queue.popleft()
-            if kind == "state" and partitioned:
-                self.table.drop_partitioned()
-            elif kind == "state":
-                self.table.on_payload(peer, data, now)
-            else:
-                self.table.on_token(peer, data)
+                item = self._queue.popleft()
+            yield item
+
+    def pump(self, now: float) -> None:
+        """Apply the queued samples to the table."""
+        for sample in self.take():
+            apply_sample(self.table, sample, now)
 
     def wait(self, missing, now: float, timeout_s: float) -> bool:
         """Pump samples until ``missing()`` (how many samples are still awaited) is 0,

@@ -14,12 +14,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.control.guidance import controller_model, make_guidance, yaw_gains
-from companion.control.prediction import predict_state
-from companion.control.saturated import (control, displaced_point,
-                                         displaced_point_velocity, yaw_torque)
+from companion.core.step import ControlCore, Surroundings
+from companion.model import displaced_point, displaced_point_velocity
 from companion.peers.table import shares_state_at
-from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from companion.state import THRUST, TORQUE, VehicleState
+from sitl.vehicle.dynamics import P, Q, V, W, ROTOR, QuadrotorDynamics, initial_state, rotation_matrices
 from sitl.testing.faults import FaultSchedule
 from sitl.vehicle.mixer import Mixer
 from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
@@ -46,9 +45,8 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
 
     dyn = QuadrotorDynamics(af, 1.0 / sim.physics_rate_hz, motor_lag=sim.motor_lag)
     mixer = Mixer(af)
-    model = controller_model(mission)
-    guidance = make_guidance(mission, mission.vehicles)
-    yaw = yaw_gains(mission)
+    core = ControlCore(mission, mission.vehicles, initial_wrench=np.zeros((n, 4)))
+    delta = mission.spec.controller.delta_m
     obstacles = mission.obstacles
     # Each vehicle avoids every other vehicle's p_o and every obstacle.
     not_self = np.hstack([~np.eye(n, dtype=bool), np.ones((n, len(obstacles)), bool)])
@@ -58,9 +56,7 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
            if k not in DERIVED_FIELDS}
     rec["t"] = np.arange(ticks + 1) * dt_c
 
-    horizon = 0.5 * dt_c + mission.spec.controller.latency_s
     faults = FaultSchedule(mission)
-    wrench = np.zeros((n, 4))
     share_rate = mission.spec.zenoh.share_rate_hz
     shared_p = shared_v = None
     shared_t = 0.0
@@ -71,30 +67,22 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
         for k in range(ticks + 1):
             t = k * dt_c
             R = rotation_matrices(x)
-            p_o = displaced_point(model, x[:, 0:3], R)  # truth, for peers and the record
-            v_o = displaced_point_velocity(model, R, x[:, 3:6], x[:, 10:13])
+            p_o = displaced_point(delta, x[:, P], R)  # truth, for peers and the record
+            v_o = displaced_point_velocity(delta, R, x[:, V], x[:, W])
             xm = faults.noisy(t, x)  # what the sensors report
-            Rm = R if xm is x else rotation_matrices(xm)
-            v_b, w = xm[:, 3:6], xm[:, 10:13]
-            p_om = p_o if xm is x else displaced_point(model, xm[:, 0:3], Rm)
             if shared_p is None or shares_state_at(t, sim.control_rate_hz, share_rate):
                 shared_p, shared_v, shared_t = p_o, v_o, t
             peers_p = shared_p + (t - shared_t) * shared_v
             others = np.broadcast_to(np.vstack([peers_p, obstacles]), (n, n + len(obstacles), 3))
             others_v = np.broadcast_to(np.vstack([shared_v, np.zeros_like(obstacles)]), others.shape)
-            ref = guidance.reference(t, p_om, others, dt_c, not_self, others_velocity=others_v)
-            p_r, v_r, a_r = ref.position, ref.velocity, ref.acceleration
-            # The control law acts on the state and reference when the command takes effect.
-            pc_h, R_h, vb_h, w_h = predict_state(model, xm[:, 0:3], Rm, v_b, w, wrench, horizon)
-            e1 = displaced_point(model, pc_h, R_h) - (p_r + horizon * v_r + 0.5 * horizon ** 2 * a_r)
-            e2 = displaced_point_velocity(model, R_h, vb_h, w_h) - (v_r + horizon * a_r)
-            u = control(model, R_h, vb_h, w_h, e1, e2, a_r)
-            tau_z = yaw_torque(model, yaw, R_h, w_h)
-            wrench = np.column_stack([u[:, 2], u[:, 0], u[:, 1], tau_z])
+            step = core.step(VehicleState(t, xm[:, P], xm[:, Q], xm[:, V], xm[:, W]),
+                             Surroundings(others, others_v, valid=not_self), t)
+            ref, wrench = step.reference, step.wrench
+            p_r, v_r = ref.position, ref.velocity
             rotors = mixer.rotor_speeds(wrench)
 
             _record(rec, k, x, p_o, v_o, p_r, v_r, wrench, mixer.wrench(rotors),
-                    ref.active_tasks, guidance.desired(t)[0])
+                    ref.active_tasks, core.guidance.desired(t)[0])
             recorded = k
             if recorder is not None and k % log_every == 0:
                 recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS})
@@ -116,16 +104,16 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
 
 
 def _record(rec, k, x, p_o, v_o, p_r, v_r, wrench_cmd, wrench_real, active, p_d):
-    rec["p_c"][k] = x[:, 0:3]
+    rec["p_c"][k] = x[:, P]
     rec["p_o"][k] = p_o
     rec["v_o"][k] = v_o
-    rec["q"][k] = x[:, 6:10]
-    rec["omega"][k] = x[:, 10:13]
+    rec["q"][k] = x[:, Q]
+    rec["omega"][k] = x[:, W]
     rec["p_r"][k] = p_r
     rec["v_r"][k] = v_r
     rec["p_d"][k] = p_d
-    rec["thrust_cmd"][k] = wrench_cmd[:, 0]
-    rec["torque_cmd"][k] = wrench_cmd[:, 1:]
-    rec["thrust"][k] = wrench_real[:, 0]
-    rec["rotor_speed"][k] = x[:, 13:17]
+    rec["thrust_cmd"][k] = wrench_cmd[:, THRUST]
+    rec["torque_cmd"][k] = wrench_cmd[:, TORQUE]
+    rec["thrust"][k] = wrench_real[:, THRUST]
+    rec["rotor_speed"][k] = x[:, ROTOR]
     rec["active_tasks"][k] = active

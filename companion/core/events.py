@@ -1,0 +1,123 @@
+"""What goes into the phase machine (events) and what comes out (actions and notices).
+
+All frozen dataclasses, compared by value: the machine's tests compare whole lists.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+# -- events in -----------------------------------------------------------------
+@dataclass(frozen=True)
+class Connected:
+    """The autopilot's first heartbeat."""
+    autopilot: int  # HEARTBEAT.autopilot (MAV_AUTOPILOT_*)
+    system: int = 1
+    component: int = 1
+
+
+@dataclass(frozen=True)
+class ThrustOption:
+    """The value of the profile's thrust parameter, as the autopilot reports it."""
+    value: int
+
+
+@dataclass(frozen=True)
+class Sample:
+    """A new state sample at autopilot time ``time_s``; the peers not heard yet."""
+    time_s: float
+    missing_peers: tuple = ()
+
+
+@dataclass(frozen=True)
+class Ack:
+    """A COMMAND_ACK of a command we are waiting for."""
+    command: int  # MAV_CMD_*
+    result: int  # MAV_RESULT_*
+
+
+@dataclass(frozen=True)
+class Heartbeat:
+    """The autopilot's heartbeat, decoded by the profile."""
+    armed: bool
+    offboard: bool
+    mode: str
+
+
+@dataclass(frozen=True)
+class StatusText:
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Stop:
+    """A stop request (a signal)."""
+
+
+@dataclass(frozen=True)
+class AutopilotLost:
+    silent_s: float  # wall seconds without a heartbeat
+
+
+# -- actions and notices out -----------------------------------------------------
+@dataclass(frozen=True)
+class RequestStreams:
+    """Ask for the state streams (and read the thrust parameter, if named)."""
+    thrust_param: str | None
+
+
+@dataclass(frozen=True)
+class Command:
+    kind: str  # "offboard", "arm", "hold", "land"
+
+
+@dataclass(frozen=True)
+class SetThrustOption:
+    value: int
+
+
+@dataclass(frozen=True)
+class Control:
+    """Run the control step for mission time ``t`` and send its setpoint."""
+    t: float
+
+
+@dataclass(frozen=True)
+class KeepAlive:
+    """Send a level keep-alive setpoint (hover thrust if airborne, else zero)."""
+
+
+@dataclass(frozen=True)
+class RestartReference:
+    """The reference filter starts again where the vehicle is."""
+
+
+@dataclass(frozen=True)
+class Changed:
+    """A transition: at autopilot time ``time_s`` (None before any sample)."""
+    time_s: float | None
+    old: "Phase"  # companion.core.phases.Phase
+    new: "Phase"
+    reason: str
+
+
+@dataclass(frozen=True)
+class Notice:
+    """Something to tell the user that is no transition."""
+    kind: str  # "autopilot says", "peers missing", "setting thrust option"
+    text: str
+
+
+# -- the control step's events ----------------------------------------------------
+@dataclass(frozen=True)
+class OutputNotFinite:
+    """The controller's output was not finite: level rates at hover thrust were sent instead."""
+
+
+@dataclass(frozen=True)
+class RateClipped:
+    """A body-rate setpoint beyond MAX_RATE_RAD_S was clipped."""
+
+    max_abs_rad_s: float  # the largest |w| asked for

@@ -1,0 +1,177 @@
+"""The flight part of the mission schema: what a companion on a real vehicle needs
+(airframe, controller, NSB, vehicles and obstacles, peer sharing, its policy).
+
+:class:`FlightPlan` is the companion's whole view of a mission's settings; the
+file keeps the control rate and the duration under ``simulation:`` (they are
+flight facts too: the rate the companion asks its autopilot for, the mission
+time it flies).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from companion.mission.types import FiniteFloat, NonNegFloat, PositiveFloat, Vec3, _Strict
+
+
+class AirframeSpec(_Strict):
+    """Physical parameters of one airframe (see ``companion/airframes``)."""
+
+    name: str
+    mass_kg: PositiveFloat
+    inertia_kg_m2: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+    damping_per_s: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+    arm_length_m: PositiveFloat
+    layout: Literal["plus", "x"] = "plus"
+    thrust_coefficients_n_s2: Annotated[list[PositiveFloat], Field(min_length=4, max_length=4)]
+    moment_coefficient_nm_s2: PositiveFloat
+    rotor_speed_max_rad_s: PositiveFloat
+    motor_time_constant_s: PositiveFloat = 0.005
+
+
+class AirframeRef(_Strict):
+    """An airframe from the catalogue by name, with optional field overrides."""
+
+    name: str = "hummingbird"
+    overrides: dict[str, object] = Field(default_factory=dict)
+
+
+class YawObjective(_Strict):
+    """Objective for the free yaw torque (Remark 1): heading hold with rate damping."""
+
+    heading_deg: FiniteFloat = 0.0  # compass heading, clockwise from north
+    kp_per_s2: NonNegFloat = 4.0
+    kd_per_s: NonNegFloat = 4.0
+
+
+class ControllerSpec(_Strict):
+    """Gains of the saturated controller, eqs (14)-(24)."""
+
+    kp: PositiveFloat = 2.0  # k_p of eq (18), m/s^2
+    kd: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)] = [2.5, 2.5, 2.5]
+    # Body-frame displacement of the controlled point along body z (FRD).
+    # Negative puts it above the centre of mass, the upright-stable sign.
+    delta_m: FiniteFloat = -0.1
+    # Damping of the CoM's swing under p_o (control/saturated.py, swing_term);
+    # 0 is the paper's closed loop, eq (24), exactly.
+    swing_damping_per_s: NonNegFloat = 10.0
+    yaw: YawObjective = YawObjective()
+    # Known delay from a state sample to its command acting (beyond half a
+    # control period, which is always compensated); see control/prediction.py.
+    latency_s: NonNegFloat = 0.0
+
+    @field_validator("delta_m")
+    @classmethod
+    def _delta_nonzero(cls, v: float) -> float:
+        if v == 0:
+            raise ValueError("must be non-zero: B of eq (13) is singular at delta = 0")
+        return v
+
+
+class NsbSpec(_Strict):
+    """Null-space-based supervisor, eqs (30)-(45)."""
+
+    mode: Literal["saturated", "regular"] = "saturated"  # eq (35) or eq (34)
+    d_m: PositiveFloat = 10.0  # radius of the protective sphere
+    lambda1: PositiveFloat = 1.0  # avoidance gain, 1/s
+    lambda2: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)] = [0.2, 0.2, 0.2]
+    s_max1_m_s: PositiveFloat = 2.0
+    s_max2_m_s: PositiveFloat = 2.0
+    # Time constant of the filter that turns the NSB velocity into a smooth
+    # (p_r, p_r_dot, p_r_ddot) for the controller.
+    # Extension (0 = the paper): keep-right speed inside the null space, which
+    # breaks the deadlock of symmetric crossings (control/nsb.py, _circulation).
+    circulation_m_s: NonNegFloat = 0.0
+    # Velocity-aware sphere: d_eff = d + k_v max(0, closing speed); 0 = the paper.
+    velocity_sphere_k_s: NonNegFloat = 0.0
+    reference_filter_tau_s: PositiveFloat = 0.1
+    reference_accel_max_m_s2: PositiveFloat = 5.0
+
+
+class CircleTrajectory(_Strict):
+    """Eqs (27)-(29): p = centre + R [cos(w t + phase), sin(w t + phase), 0]."""
+
+    type: Literal["circle"]
+    center: Vec3
+    radius_m: PositiveFloat
+    angular_rate_rad_s: FiniteFloat
+    phase_rad: FiniteFloat = 0.0
+
+
+class VehicleSpec(_Strict):
+    id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
+    start: Vec3  # centre of mass at rest, level (file frame)
+    start_heading_deg: FiniteFloat = 0.0
+    goal: Vec3 | None = None  # target of the controlled point p_o (file frame)
+    velocity_sphere_k_s: NonNegFloat | None = None  # overrides nsb.velocity_sphere_k_s
+    trajectory: CircleTrajectory | None = None
+
+    @field_validator("start", "goal")
+    @classmethod
+    def _finite(cls, v):
+        if v is not None and not all(math.isfinite(x) for x in v):
+            raise ValueError("must be finite numbers")
+        return v
+
+    @model_validator(mode="after")
+    def _goal_xor_trajectory(self):
+        if (self.goal is None) == (self.trajectory is None):
+            raise ValueError("give exactly one of 'goal' or 'trajectory'")
+        return self
+
+
+class ObstacleSpec(_Strict):
+    id: Annotated[str, Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_\-]+$")]
+    position: Vec3
+
+
+class ZenohSpec(_Strict):
+    """Peer sharing. The default is embedded: peer mode, no multicast, the
+    runner arranges loopback endpoints (vehicle i listens on port_base + i
+    and connects to port_base). Set listen/connect (Zenoh endpoint strings,
+    e.g. tcp/192.168.1.10:7447) or mode: client with a zenohd router in
+    connect to span machines; config_file is a Zenoh JSON5 config (user /
+    password or TLS) that these fields are applied on top of."""
+
+    mode: Literal["peer", "client"] = "peer"
+    port_base: Annotated[int, Field(ge=1024, le=65000)] = 7450
+    listen: list[str] = []
+    connect: list[str] = []
+    config_file: str | None = None
+    stale_after_s: PositiveFloat = 0.5
+    peer_timeout_s: PositiveFloat = 3.0  # no state for this long: the peer is lost
+    lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for peers' states of a step
+    # Peer states go out at this rate of autopilot time (between samples, peers are
+    # extrapolated along their velocity); None: every control step.
+    share_rate_hz: PositiveFloat | None = None
+
+
+class CompanionSpec(_Strict):
+    # After the autopilot leaves offboard (a failsafe, a pilot): "never" steps
+    # back for good (exit 1); "auto" streams again and asks for offboard once
+    # the link has been healthy for rejoin_after_s.
+    reengage: Literal["never", "auto"] = "never"
+    rejoin_after_s: PositiveFloat = 1.0
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """What a companion flying a vehicle reads of a mission."""
+
+    swarm: str
+    control_rate_hz: float  # the state stream asked for, and the control step
+    duration_s: float  # mission time flown engaged
+    end_action: str  # "hold" or "land"
+    controller: ControllerSpec
+    nsb: NsbSpec | None
+    zenoh: ZenohSpec
+    companion: CompanionSpec
+
+    @classmethod
+    def of(cls, spec) -> "FlightPlan":
+        return cls(spec.swarm, spec.simulation.control_rate_hz, spec.simulation.duration_s,
+                   spec.end_action, spec.controller, spec.nsb, spec.zenoh, spec.companion)

@@ -1,0 +1,100 @@
+"""The companion's side of peer sharing at each control step: publish its p_o,
+take in its peers' (waiting for the states of the same step in lockstep), and
+give the control step its peers snapshot.
+
+Over any peer source with the :class:`companion.peers.zenoh_link.ZenohPeers`
+interface (``table``, ``publish``, ``pump``, ``wait``, ``published``, ``close``),
+for instance one wrapped by :mod:`companion.peers.faults`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from companion.core.step import Surroundings
+from companion.frames import quat_to_rotation
+from companion.logs import LimitFilter
+from companion.model import displaced_point, displaced_point_velocity
+from companion.peers.table import AgeHistogram, shares_state_at
+from companion.state import VehicleState
+
+log = logging.getLogger(__name__)
+log.addFilter(LimitFilter())
+
+
+class PeerExchange:
+    """``lockstep``: the autopilot's clock is shared (the bundled SITL in lockstep), so
+    peers publish at the same steps; ``wait_in_lockstep``: wait for their states of
+    this very step (off where a fault may keep a state from ever coming)."""
+
+    def __init__(self, source, expected_peers, delta_m: float, control_rate_hz: float,
+                 share_rate_hz: float | None = None, lockstep: bool = False,
+                 wait_in_lockstep: bool = True, lockstep_timeout_s: float = 2.0):
+        self.source = source
+        self.table = source.table
+        self.expected = set(expected_peers)
+        self.delta = delta_m
+        self.control_rate = control_rate_hz
+        self.share_rate = share_rate_hz  # None: every control step
+        self.lockstep = lockstep
+        self.wait_in_lockstep = wait_in_lockstep
+        self.timeout_s = lockstep_timeout_s
+        self.wait_timeouts = 0
+        self.ages = AgeHistogram()  # real time: own time - peer's stamp of the data used
+
+    def missing(self) -> tuple:
+        """The mission's peers not heard from yet (sorted)."""
+        return tuple(sorted(self.expected - self.table.alive))
+
+    def exchange(self, s: VehicleState, in_control: bool) -> None:
+        """Publish this sample's p_o (at share steps) and take in the peers' states."""
+        table = self.table
+        time_us = int(round(s.time_s * 1e6))
+        share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
+        if share:
+            R = quat_to_rotation(s.attitude)
+            self.source.publish(time_us, displaced_point(self.delta, s.position, R),
+                                displaced_point_velocity(self.delta, R, s.velocity_body, s.rates))
+        if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
+            self.source.pump(s.time_s)
+        elif self.lockstep and self.wait_in_lockstep:  # use the peers' states of this same step
+            if not self.source.wait(lambda: len(table.missing_states(time_us, table.alive)), s.time_s,
+                                    self.timeout_s):
+                self.wait_timeouts += 1
+                log.warning("lockstep: no state of %s for t=%.3f s within %g s wall (count %d)",
+                            table.missing_states(time_us, table.alive), s.time_s, self.timeout_s,
+                            self.wait_timeouts, extra={"decades": "lockstep timeout"})
+        else:  # real time: the freshest state; its age (same time base assumed) is logged
+            self.source.pump(s.time_s)
+            if in_control:  # the ages of the data the control uses
+                for rec in table.peers.values():
+                    self.ages.add(s.time_s - rec.state.time_us * 1e-6)
+        table.note_status_changes(s.time_s)
+        for kind, pid in table.events:
+            log.info("peer %s: %s", pid, kind)
+        table.events.clear()
+
+    def surroundings(self, now: float, obstacles: np.ndarray, d: float) -> Surroundings:
+        """The obstacles, then the peers to avoid now (stale ones with a growing radius)."""
+        pos, rad, _, vel = self.table.avoidance_set(now, d)
+        return Surroundings(np.vstack([obstacles, pos]), np.vstack([np.zeros_like(obstacles), vel]),
+                            np.concatenate([np.full(len(obstacles), d), rad]))
+
+    def report(self) -> dict:
+        ages = self.ages
+        return {"dropped": dict(self.table.dropped), "lockstep_timeouts": self.wait_timeouts,
+                "published": self.source.published, "seen": sorted(self.table.peers),
+                "age_p50_s": ages.percentile(50),
+                "age_max_s": float(ages.max_s) if ages.count else None}
+
+    def log_summary(self) -> None:
+        log.info("peer payloads dropped: %s; lockstep waits timed out: %d",
+                 self.table.dropped or "none", self.wait_timeouts)
+        if self.ages.count:
+            log.info("peer data age: p50 %.1f ms, p99 %.1f ms, max %.1f ms", self.ages.percentile(50) * 1e3,
+                     self.ages.percentile(99) * 1e3, self.ages.max_s * 1e3)
+
+    def close(self) -> None:
+        self.source.close()

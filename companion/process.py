@@ -1,0 +1,256 @@
+"""The companion process: wires the MAVLink shell, the peers shell and the pure
+core (the phase machine and the control step); signals and exit codes.
+
+Runs on the autopilot's clock: every control step is triggered by a state
+message and stamped with its time, so lockstep (faster than real time) and
+real-time flights are the same code path. Wall time is used only to notice
+that the autopilot has gone silent.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import logging
+import os
+
+import numpy as np
+
+from companion.core import events as ev
+from companion.core.events import OutputNotFinite, RateClipped
+from companion.core.limits import MAX_RATE_RAD_S
+from companion.core.phases import EXIT_BAD_INPUT, EXIT_LINK, Phase, PhaseConfig, PhaseMachine
+from companion.mission.simulation import simulation_requests
+from companion.core.step import ControlCore, Surroundings
+from companion.link.commands import CommandProtocol
+from companion.link.decode import INVALID, StateDecoder
+from companion.link.mavlink import LinkError, MavlinkLink
+from companion.link.mavlink_codec import mavlink
+from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
+from companion.link.watchdog import StreamWatchdog
+from companion.logs import LimitFilter
+from companion.model import airborne
+from companion.procmem import memory_mb
+
+log = logging.getLogger(__name__)
+log.addFilter(LimitFilter())
+
+AUTOPILOT_LOSS_S = 3.0
+
+
+class Companion:
+    """One vehicle: MAVLink in -> peers -> core -> setpoint out."""
+
+    def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
+                 set_thrust_option: bool = False, peers=None, state_source: str = "auto"):
+        self.mission = mission
+        self.link = link
+        self.profile = PROFILES[profile]
+        self.peers = peers  # a PeerExchange, or None
+        rate = mission.flight.control_rate_hz
+        self.core = ControlCore(mission, [mission.vehicle(vehicle_id)],
+                                self.profile.rate_loop_model(mission.airframe))
+        self.phases = PhaseMachine(PhaseConfig.from_mission(mission, self.profile, set_thrust_option))
+        self.commands = CommandProtocol(link)
+        self.watchdog = StreamWatchdog(rate)
+        if state_source == "auto":  # ODOMETRY (PX4, the SITL); ATTITUDE_QUATERNION + LOCAL_POSITION_NED
+            state_source = "odometry" if profile == "px4" else "attitude+position"
+        self.decoder = StateDecoder(state_source, rate)
+        obstacles = mission.obstacles
+        self._alone = Surroundings(obstacles, np.zeros_like(obstacles))
+        self._last_state_t = -1.0
+
+    @property
+    def phase(self) -> Phase:
+        return self.phases.phase
+
+    @property
+    def exit_code(self) -> int:
+        return self.phases.state.exit_code
+
+    # -- the loop -------------------------------------------------------------
+    def run(self, stop=None, heartbeat_timeout_s: float = 10.0) -> int:
+        hb = self.link.wait_heartbeat(heartbeat_timeout_s)
+        self._do(ev.Connected(hb.autopilot, hb.get_srcSystem(), hb.get_srcComponent()))
+        while self.phase is not Phase.DONE:
+            if stop is not None and stop():
+                self._do(ev.Stop())
+            elif self.link.autopilot_silent_for() > AUTOPILOT_LOSS_S:
+                self._do(ev.AutopilotLost(AUTOPILOT_LOSS_S))
+            else:
+                msg = self.link.recv(0.2)
+                if msg is not None:
+                    self.on_message(msg)
+        return self.exit_code
+
+    def on_message(self, msg) -> None:
+        mtype = msg.get_type()
+        state = self.decoder.feed(msg, mtype)
+        if state is INVALID:
+            self.link.stats.rx_bad += 1
+        elif state is not None:
+            self.on_state(state)
+        elif mtype == "COMMAND_ACK":
+            if self.commands.acknowledged(msg.command):
+                self._do(ev.Ack(msg.command, msg.result))
+        elif mtype == "HEARTBEAT" and msg is self.link.heartbeat:
+            armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self._do(ev.Heartbeat(armed, self.profile.in_offboard(msg.custom_mode),
+                                  self.profile.mode_name(msg.custom_mode)))
+        elif mtype == "PARAM_VALUE":
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+            if name.rstrip("\x00") == self.profile.thrust_param:
+                self._do(ev.ThrustOption(int(round(msg.param_value))))
+        elif mtype == "STATUSTEXT":
+            self._do(ev.StatusText(msg.severity, msg.text))
+
+    def on_state(self, s) -> None:
+        if s.time_s <= self._last_state_t:
+            return  # duplicate or reordered sample
+        self._last_state_t = s.time_s
+        slow = self.watchdog.slow_rate(s.time_s)
+        if slow is not None:
+            log.info("state stream at %.0f Hz, asked %g Hz: asking again", slow,
+                     self.watchdog.control_rate, extra={"once": "slow stream"})
+            self._request_streams()
+        self.commands.retry_due(s.time_s)
+        missing = ()
+        if self.peers is not None:
+            self.peers.exchange(s, self.phases.state.in_control)
+            missing = self.peers.missing()
+        self._do(ev.Sample(s.time_s, missing), s)
+
+    # -- what the phase machine asks for ----------------------------------------
+    def _do(self, event, s=None) -> None:
+        for action in self.phases.handle(event):
+            kind = type(action)
+            if kind is ev.Control:
+                self._control(action.t, s)
+            elif kind is ev.KeepAlive:
+                # level; zero thrust on the ground, hover thrust in the air (a re-engagement
+                # then starts without a drop)
+                self.link.send_rates(int(round(s.time_s * 1000)), (0.0, 0.0, 0.0),
+                                     self.core.hover_thrust if airborne(s.position) else 0.0,
+                                     TYPE_MASK_BODY_RATES)
+            elif kind is ev.Command:
+                if action.kind == "arm":
+                    self.commands.send(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), s.time_s)
+                else:
+                    self.commands.send(mavlink.MAV_CMD_DO_SET_MODE, self.profile.mode_params(action.kind),
+                                       s.time_s)
+            elif kind is ev.Changed:
+                log.info("%s", action.reason)
+            elif kind is ev.Notice:
+                log.info("%s", action.text)
+            elif kind is ev.RequestStreams:
+                self._request_streams()
+                if action.thrust_param:
+                    self.link.request_param(action.thrust_param)
+            elif kind is ev.SetThrustOption:
+                self.link.set_param(self.profile.thrust_param, action.value, mavlink.MAV_PARAM_TYPE_INT32)
+            elif kind is ev.RestartReference:
+                self.core.restart_reference()
+
+    def _request_streams(self) -> None:
+        for msg_id in self.decoder.streams:
+            self.link.set_message_interval(msg_id, self.watchdog.control_rate)
+        self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
+
+    def _control(self, t: float, s) -> None:
+        core = self.core
+        if self.peers is not None and core.nsb is not None:
+            peers = self.peers.surroundings(s.time_s, self.mission.obstacles, core.nsb.d)
+        else:
+            peers = self._alone
+        step = core.step(s, peers, t)
+        for e in step.events:
+            if isinstance(e, OutputNotFinite):
+                log.warning("controller output not finite: sending level rates at hover thrust",
+                            extra={"once": "not finite"})
+            elif isinstance(e, RateClipped):
+                log.warning("rate setpoint beyond %g rad/s clipped (first at |w| = %.3g rad/s)",
+                            MAX_RATE_RAD_S, e.max_abs_rad_s, extra={"once": "clipped"})
+        self.link.send_rates(int(round(s.time_s * 1000)), step.rates, step.thrust, TYPE_MASK_BODY_RATES)
+
+    def report(self) -> dict:
+        """The companion's counters and transitions (the runner folds them into summary.json)."""
+        st = self.link.stats
+        return {"phase": self.phase.value, **memory_mb(),
+                "mavlink": {"rx_messages": st.rx_messages, "rx_bad": st.rx_bad,
+                            "tx_setpoints": st.tx_setpoints, "tx_commands": st.tx_commands},
+                "peers": None if self.peers is None else self.peers.report(),
+                "events": [{"t": c.time_s, "from": c.old.value, "to": c.new.value, "reason": c.reason}
+                           for c in self.phases.history]}
+
+
+def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
+                  profile: str = "px4", set_thrust_option: bool = False, stop=None,
+                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
+                  report_path=None, state_source: str = "auto", busy_wait_s: float = 0.0,
+                  signing_key_file=None, lockstep_wait: bool | None = None) -> int:
+    """Fly ``vehicle_id`` of the mission through ``connection``; the exit code.
+
+    ``signing_key_file`` and ``lockstep_wait`` default to what the mission's
+    simulation part asks of a companion of the bundled SITL (its signing key;
+    no wait for peers' states of a step where a fault may keep them away)."""
+    sim = simulation_requests(mission, vehicle_id)
+    key_file = sim.signing_key_file if signing_key_file is None else signing_key_file
+    try:
+        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1,
+                           busy_wait_s=busy_wait_s)
+    except LinkError as exc:
+        log.error("%s", exc)
+        return EXIT_LINK
+    if key_file is not None:
+        from companion.link.signing import SigningKeyError, enable_signing, load_key
+        try:
+            enable_signing(link.conn.mav, load_key(key_file), link_id=mission.vehicle(vehicle_id).index)
+        except SigningKeyError as exc:
+            log.error("%s", exc)
+            link.close()
+            return EXIT_BAD_INPUT
+    peers = None
+    if zenoh_settings is not None and len(mission.vehicles) > 1:
+        try:
+            peers = _peer_exchange(mission, vehicle_id, zenoh_settings, lockstep,
+                                   sim.lockstep_wait if lockstep_wait is None else lockstep_wait,
+                                   sim.partitions)
+        except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
+            log.error("cannot open the Zenoh session: %s", exc)
+            link.close()
+            return EXIT_LINK
+    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
+                     peers=peers, state_source=state_source)
+    if peers is not None and sim.partitions:
+        peers.source.mission_start = lambda: comp.phases.state.t0
+    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
+    try:
+        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
+    except LinkError as exc:
+        log.error("%s on %s; is the autopilot running and sending to this endpoint?", exc, connection)
+        return EXIT_LINK
+    finally:
+        if peers is not None:
+            peers.log_summary()
+            peers.close()
+        link.close()
+        if report_path is not None:
+            tmp = f"{report_path}.tmp"
+            with open(tmp, "w", encoding="utf-8") as f:
+                json.dump(comp.report(), f, indent=2)
+            os.replace(tmp, report_path)
+
+
+def _peer_exchange(mission, vehicle_id, settings, lockstep, wait, partitions):
+    from companion.peers.lockstep import PeerExchange
+    from companion.peers.table import PeerTable
+    from companion.peers.zenoh_link import ZenohPeers
+    f = mission.flight
+    z = f.zenoh
+    source = ZenohPeers(f.swarm, vehicle_id, settings,
+                        PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
+    if partitions:  # a test fault (the mission's simulation part): wrap the source
+        from companion.peers.faults import PartitionedPeers
+        source = PartitionedPeers(source, partitions, lambda: None)
+    return PeerExchange(source, set(mission.vehicle_ids) - {vehicle_id}, f.controller.delta_m,
+                        f.control_rate_hz, z.share_rate_hz, lockstep, wait, z.lockstep_timeout_s)
