@@ -192,7 +192,7 @@ def _grid_spec(n: int, duration_s: float) -> dict:
 
 def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
     from sitl.runner.mavlink_run import run_mavlink
-    from sitl.mavlink.server import TickTiming
+    from sitl.mavlink.timing import TickTiming
     from sitl.ports import free_port_base
 
     path = _mission_file(spec, tmp, spec["name"])
@@ -207,7 +207,7 @@ def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
             server.timing = TickTiming(len(mission.vehicles))
 
     result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=1.0,
-                                port_base=free_port_base(len(mission.vehicles)), log=lambda m: None,
+                                port_base=free_port_base(len(mission.vehicles)),
                                 report_dir=run_dir, on_server=attach)
     if result.interrupted:  # Ctrl-C reached the run: stop the bench too
         raise KeyboardInterrupt
@@ -372,7 +372,7 @@ def sitl_memory_per_vehicle() -> dict:
         spec = _grid_spec(n, 1.0)
         mission = parse_mission(spec, "bench")
         tracemalloc.start()
-        server = SitlServer(mission, offboard_port_base=free_port_base(n), log=lambda m: None)
+        server = SitlServer(mission, offboard_port_base=free_port_base(n))
         server.step()
         sizes[n] = tracemalloc.get_traced_memory()[0]
         tracemalloc.stop()

@@ -2,8 +2,33 @@
 
 from __future__ import annotations
 
+import errno
 import random
 import socket
+
+
+class PortInUseError(OSError):
+    """A port the run needs is taken (by another SITL, a ground station, a second run)."""
+
+    def __init__(self, port: int, what: str, kind: str = "UDP"):
+        super().__init__(f"{kind} port {port} ({what}) is already in use by another program "
+                         f"(a PX4 SITL or a second run?); choose other ports with --port-base PORT")
+        self.port = port
+
+
+def check_free(ports) -> None:
+    """Raise :class:`PortInUseError` for the first of ``ports`` ((port, "udp"|"tcp", what), ...)
+    that cannot be bound on loopback now."""
+    for port, kind, what in ports:
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if kind == "udp" else socket.SOCK_STREAM)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            if exc.errno == errno.EADDRINUSE:
+                raise PortInUseError(port, what, kind.upper()) from None
+            raise
+        finally:
+            s.close()
 
 
 ZENOH_PORT_OFFSET = 20  # with --port-base P, vehicle i's Zenoh peer listens on P + 20 + i (TCP)

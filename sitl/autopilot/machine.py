@@ -2,30 +2,23 @@
 the offboard watchdog and its failsafe, as an explicit state machine.
 
 Pure: time (autopilot seconds) comes in, decisions and messages go out; no
-I/O. It behaves like PX4 (main/sub custom modes, OFFBOARD rules, offboard
+I/O. MAVLink enums are pymavlink's. It behaves like PX4 (main/sub custom modes, OFFBOARD rules, offboard
 loss -> hold -> land), with the differences listed in the README.
 """
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
 
-# MAVLink enums used here (values from common.xml, kept numeric so this module
-# does not depend on pymavlink).
-MAV_RESULT_ACCEPTED, MAV_RESULT_TEMPORARILY_REJECTED, MAV_RESULT_DENIED = 0, 1, 2
-MAV_RESULT_UNSUPPORTED, MAV_RESULT_FAILED = 3, 4
-MAV_CMD_NAV_LAND, MAV_CMD_NAV_TAKEOFF = 21, 22
-MAV_CMD_DO_SET_MODE, MAV_CMD_COMPONENT_ARM_DISARM = 176, 400
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED = 1, 128
-MAV_SEVERITY_CRITICAL, MAV_SEVERITY_WARNING, MAV_SEVERITY_INFO = 2, 4, 6
-MAV_LANDED_STATE_ON_GROUND, MAV_LANDED_STATE_IN_AIR = 1, 2
-MAV_LANDED_STATE_TAKEOFF, MAV_LANDED_STATE_LANDING = 3, 4
-FORCE_DISARM_MAGIC = 21196
+from companion.link.mavlink_codec import mavlink
+
+FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
+ON_GROUND_TARGET_M = 0.05  # a hold target this close to the ground keeps the rotors idle
+TAKEOFF_REACHED_M = 0.1  # Takeoff ends (-> Hold) this close below its target altitude
 
 # PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31.
 PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 3, 4, 6
@@ -120,30 +113,30 @@ class Autopilot:
 
     def command(self, t: float, cmd: int, p: list[float], position: np.ndarray) -> int:
         """COMMAND_LONG/COMMAND_INT flight commands; returns a MAV_RESULT."""
-        if cmd == MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             return self._arm(t, p[0] >= 0.5, int(round(p[1])) == FORCE_DISARM_MAGIC, position)
-        if cmd == MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                return MAV_RESULT_UNSUPPORTED
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+                return mavlink.MAV_RESULT_UNSUPPORTED
             mode = Mode.from_px4(int(p[1]), int(p[2]))
             if mode is None:
-                return MAV_RESULT_UNSUPPORTED
+                return mavlink.MAV_RESULT_UNSUPPORTED
             return self.set_mode(t, mode, position)
-        if cmd == MAV_CMD_NAV_TAKEOFF:
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             if not self.armed:
-                self._say(MAV_SEVERITY_WARNING, "Takeoff denied: disarmed")
-                return MAV_RESULT_DENIED
+                self._say(mavlink.MAV_SEVERITY_WARNING, "Takeoff denied: disarmed")
+                return mavlink.MAV_RESULT_DENIED
             return self.set_mode(t, Mode.TAKEOFF, position)
-        if cmd == MAV_CMD_NAV_LAND:
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
             return self.set_mode(t, Mode.LAND, position)
-        return MAV_RESULT_UNSUPPORTED
+        return mavlink.MAV_RESULT_UNSUPPORTED
 
     def set_mode(self, t: float, mode: Mode, position: np.ndarray, reason: str = "") -> int:
         if mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0:
-            self._say(MAV_SEVERITY_WARNING, "Switching to Offboard denied: no setpoint stream above 2 Hz")
-            return MAV_RESULT_TEMPORARILY_REJECTED
+            self._say(mavlink.MAV_SEVERITY_WARNING, "Switching to Offboard denied: no setpoint stream above 2 Hz")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         if mode is self.mode:
-            return MAV_RESULT_ACCEPTED
+            return mavlink.MAV_RESULT_ACCEPTED
         self.mode = mode
         self._mode_since = t
         if mode is Mode.OFFBOARD:
@@ -151,31 +144,31 @@ class Autopilot:
         self._target = np.array(position, float)
         if mode is Mode.TAKEOFF:
             self._target[2] = min(position[2], 0.0) - self.params.takeoff_alt_m
-        self._say(MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}")
-        return MAV_RESULT_ACCEPTED
+        self._say(mavlink.MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}")
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _arm(self, t: float, arm: bool, force: bool, position) -> int:
         if arm:
             if self.armed:
-                return MAV_RESULT_ACCEPTED
+                return mavlink.MAV_RESULT_ACCEPTED
             if self.mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0:
-                self._say(MAV_SEVERITY_CRITICAL, "Arming denied: no offboard setpoint stream")
-                return MAV_RESULT_DENIED
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Arming denied: no offboard setpoint stream")
+                return mavlink.MAV_RESULT_DENIED
             self.armed = True
             self._target = np.array(position, float)
-            self._say(MAV_SEVERITY_INFO, "Armed")
-            return MAV_RESULT_ACCEPTED
+            self._say(mavlink.MAV_SEVERITY_INFO, "Armed")
+            return mavlink.MAV_RESULT_ACCEPTED
         if not self.armed:
-            return MAV_RESULT_ACCEPTED
+            return mavlink.MAV_RESULT_ACCEPTED
         if not self.landed and not force:
-            self._say(MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return MAV_RESULT_DENIED
+            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
+            return mavlink.MAV_RESULT_DENIED
         self._disarm("Disarmed")
-        return MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _disarm(self, why: str) -> None:
         self.armed = False
-        self._say(MAV_SEVERITY_INFO, why)
+        self._say(mavlink.MAV_SEVERITY_INFO, why)
 
     def _say(self, severity: int, text: str) -> None:
         self._messages.append((severity, text[:50]))
@@ -196,15 +189,15 @@ class Autopilot:
             if sp is None or t - sp.time > p.offboard_loss_timeout_s:
                 self.failsafe = "offboard"
                 self.set_mode(t, Mode.HOLD, position, " (failsafe: offboard lost)")
-                self._say(MAV_SEVERITY_CRITICAL, "Failsafe: offboard signal lost, holding")
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: offboard signal lost, holding")
             elif sp.rates is not None:
                 return Output("rates", sp)
             else:
                 return Output("attitude", sp)
         if self.mode is Mode.HOLD and self.failsafe == "offboard" and t - self._mode_since >= p.failsafe_hold_s:
             self.set_mode(t, Mode.LAND, position, " (failsafe)")
-            self._say(MAV_SEVERITY_CRITICAL, "Failsafe: landing")
-        if self.mode is Mode.TAKEOFF and position[2] <= self._target[2] + 0.1:
+            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing")
+        if self.mode is Mode.TAKEOFF and position[2] <= self._target[2] + TAKEOFF_REACHED_M:
             self.set_mode(t, Mode.HOLD, position)
         if self.mode is Mode.LAND:
             if landed and self._landed_since is not None and t - self._landed_since >= p.disarm_after_land_s:
@@ -214,23 +207,20 @@ class Autopilot:
             return Output("position", target=target, climb_rate=-p.land_speed_m_s)
         if self.mode is Mode.TAKEOFF:
             return Output("position", target=self._target, climb_rate=p.takeoff_speed_m_s)
-        if landed and self._target[2] >= -0.05:  # holding on the ground: stay idle-armed
+        if landed and self._target[2] >= -ON_GROUND_TARGET_M:  # holding on the ground: stay idle-armed
             return Output("idle")
         return Output("position", target=self._target)
 
     @property
     def base_mode(self) -> int:
-        return MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
 
     def landed_state(self) -> int:
         if self.landed:
-            return MAV_LANDED_STATE_ON_GROUND
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
         if self.armed and self.mode is Mode.LAND:
-            return MAV_LANDED_STATE_LANDING
+            return mavlink.MAV_LANDED_STATE_LANDING
         if self.armed and self.mode is Mode.TAKEOFF:
-            return MAV_LANDED_STATE_TAKEOFF
-        return MAV_LANDED_STATE_IN_AIR
+            return mavlink.MAV_LANDED_STATE_TAKEOFF
+        return mavlink.MAV_LANDED_STATE_IN_AIR
 
-
-def is_finite(x) -> bool:
-    return all(math.isfinite(v) for v in np.ravel(x))

@@ -9,6 +9,7 @@ series and the summary cover ``duration_s`` from there.
 from __future__ import annotations
 
 import gc
+import logging
 import os
 import subprocess
 import sys
@@ -18,11 +19,13 @@ import numpy as np
 
 from companion.model import displaced_point, displaced_point_velocity
 from sitl.autopilot.machine import Mode
-from sitl.vehicle.dynamics import rotation_matrices
-from sitl.runner.inproc import RunResult
 from sitl.mavlink.server import SitlServer
-from sitl.ports import ZENOH_PORT_OFFSET, embedded_zenoh_endpoints, local_port_offset
+from sitl.ports import ZENOH_PORT_OFFSET, check_free, embedded_zenoh_endpoints, local_port_offset
+from sitl.runner.inproc import RunResult
 from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
+from sitl.vehicle.state import P, Q, ROTOR, TORQUE, THRUST, V, W, rotation_matrices
+
+log = logging.getLogger(__name__)
 
 CONNECT_TIMEOUT_S = 30.0
 BUSY_WAIT_S = 0.002  # lockstep, when every process has a core: poll before sleeping
@@ -31,6 +34,21 @@ ENGAGE_TIMEOUT_S = 30.0
 
 class RunError(RuntimeError):
     """A child failed or the vehicles never engaged: the run cannot go on."""
+
+
+def _embedded_zenoh(mission) -> bool:
+    z = mission.spec.zenoh
+    return not z.listen and not z.connect and z.mode == "peer"
+
+
+def _check_ports(mission, offboard_base: int, zenoh_base: int) -> None:
+    """The companions' ports, before any process starts: a taken one is named (the SITL's
+    own ports are named by its transport when it binds them)."""
+    ids = mission.vehicle_ids
+    ports = [(offboard_base + i, "udp", f"companion {vid}'s MAVLink port") for i, vid in enumerate(ids)]
+    if _embedded_zenoh(mission):
+        ports += [(zenoh_base + i, "tcp", f"companion {vid}'s Zenoh port") for i, vid in enumerate(ids)]
+    check_free(ports)
 
 
 def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int,
@@ -45,8 +63,7 @@ def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report,
         cmd += ["--busy-wait", f"{busy_wait_s:g}"]
     if report is not None:
         cmd += ["--report", str(report)]
-    z = spec.zenoh
-    if not z.listen and not z.connect and z.mode == "peer":  # embedded: arrange loopback endpoints
+    if _embedded_zenoh(mission):  # embedded: arrange loopback endpoints
         listen, connect = embedded_zenoh_endpoints(zenoh_base, index)
         cmd += [a for ep in listen for a in ("--zenoh-listen", ep)]
         cmd += [a for ep in connect for a in ("--zenoh-connect", ep)]
@@ -71,9 +88,8 @@ def _check_children(procs, ids, expected=()) -> None:
 
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
-                port_base: int | None = None, log=None, report_dir=None,
+                port_base: int | None = None, report_dir=None,
                 progress=None, on_server=None) -> tuple[RunResult, dict]:
-    log = log or (lambda m: print(m, file=sys.stderr))
     spec = mission.spec
     off = spec.sitl.offboard_port_base if port_base is None else port_base
     loc = spec.sitl.local_port_base if port_base is None else port_base + local_port_offset(len(mission.vehicles))
@@ -87,9 +103,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     # Polling instead of sleeping saves a wake-up per message, but only pays while
     # every process (the SITL and each companion) has a core of its own.
     busy = BUSY_WAIT_S if lockstep and len(mission.vehicles) + 1 <= (os.cpu_count() or 1) else 0.0
+    zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
+    _check_ports(mission, off, zenoh_base)
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
-                        local_port_base=loc, log=log, tlog_dir=report_dir, signing_key=key,
-                        busy_wait_s=busy)
+                        local_port_base=loc, tlog_dir=report_dir, signing_key=key, busy_wait_s=busy)
     if on_server is not None:  # e.g. to attach a TickTiming (bench)
         on_server(server)
     ids = mission.vehicle_ids
@@ -110,7 +127,6 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     wall_end = None
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
-        zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
         procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
                         busy)
                  for i in range(len(ids))]
@@ -119,7 +135,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             _check_children(procs, ids)
             if time.monotonic() > deadline:
                 raise RunError(f"companions did not connect within {CONNECT_TIMEOUT_S:g} s")
-            server._serve_until(time.monotonic() + 0.05)
+            server.serve_until(time.monotonic() + 0.05)
         deadline = time.monotonic() + ENGAGE_TIMEOUT_S
         while not all(ap.armed and ap.mode is Mode.OFFBOARD for ap in server.autopilots):
             _check_children(procs, ids)
@@ -127,7 +143,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 raise RunError(f"vehicles did not arm in OFFBOARD within {ENGAGE_TIMEOUT_S:g} s")
             server.step()
             if not lockstep:
-                server._serve_until(wall0 + server.t / speed)
+                server.serve_until(wall0 + server.t / speed)
         t_start = server.t
         server.mission_t0 = t_start
         gc.freeze()  # start-up objects leave the collector: shorter pauses in the tick loop
@@ -139,7 +155,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 _, i = crashes.pop(0)
                 procs[i].kill()
                 crashed.add(i)
-                log(f"fault: companion {ids[i]} killed at t={k / sim.control_rate_hz:.2f} s")
+                log.warning("fault: companion %s killed at t=%.2f s", ids[i], k / sim.control_rate_hz)
             try:
                 _check_children(procs, ids, crashed)
             except RunError as exc:  # in flight: keep what was flown, say why it ended
@@ -163,7 +179,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
             recorded = k
             if not lockstep:
-                server._serve_until(wall_start + (server.t - t_start) / speed)
+                server.serve_until(wall_start + (server.t - t_start) / speed)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -199,15 +215,15 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
 def _record_state(server, rec, k, delta, mission, t_mission) -> None:
     x = server.x
     R = rotation_matrices(x)
-    rec["p_c"][k] = x[:, 0:3]
-    rec["p_o"][k] = displaced_point(delta, x[:, 0:3], R)
-    rec["v_o"][k] = displaced_point_velocity(delta, R, x[:, 3:6], x[:, 10:13])
-    rec["q"][k] = x[:, 6:10]
-    rec["omega"][k] = x[:, 10:13]
+    rec["p_c"][k] = x[:, P]
+    rec["p_o"][k] = displaced_point(delta, x[:, P], R)
+    rec["v_o"][k] = displaced_point_velocity(delta, R, x[:, V], x[:, W])
+    rec["q"][k] = x[:, Q]
+    rec["omega"][k] = x[:, W]
     rec["p_d"][k] = [v.reference(t_mission)[0] for v in mission.vehicles]
-    rec["thrust"][k] = server.last_wrench[:, 0]
-    rec["torque_cmd"][k] = server.last_wrench[:, 1:]
-    rec["rotor_speed"][k] = x[:, 13:17]
+    rec["thrust"][k] = server.last_wrench[:, THRUST]
+    rec["torque_cmd"][k] = server.last_wrench[:, TORQUE]
+    rec["rotor_speed"][k] = x[:, ROTOR]
 
 
 def _record_setpoints(server, rec, k) -> None:

@@ -8,13 +8,14 @@ time. Works with the SITL and with a real autopilot's UDP endpoint.
 
 from __future__ import annotations
 
-import heapq
 import random
 import select
 import socket
 import threading
 import time
 from dataclasses import dataclass, field
+
+from sitl.testing.link_faults import DelayLine
 
 
 @dataclass
@@ -46,8 +47,7 @@ class LinkProxy:
         self._sock_ap.bind((host, listen_port))
         self._sock_c = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # faces the companion
         self._sock_c.bind((host, 0))
-        self._queue: list = []
-        self._seq = 0
+        self._queue = DelayLine()  # (socket, destination, datagram, direction)
         self._blackouts: list[tuple[float, float]] = []
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -70,7 +70,7 @@ class LinkProxy:
             now = time.monotonic()
             timeout = 0.05
             if self._queue:
-                timeout = max(0.0, min(timeout, self._queue[0][0] - now))
+                timeout = max(0.0, min(timeout, self._queue.next_release() - now))
             ready, _, _ = select.select(socks, [], [], timeout)
             for s in ready:
                 try:
@@ -83,8 +83,7 @@ class LinkProxy:
                 elif self._autopilot is not None:
                     self._impair(data, self._sock_ap, self._autopilot, "to_autopilot")
             now = time.monotonic()
-            while self._queue and self._queue[0][0] <= now:
-                _, _, sock, dest, data, direction = heapq.heappop(self._queue)
+            for sock, dest, data, direction in self._queue.due(now):
                 try:
                     sock.sendto(data, dest)
                     self.counters.forwarded += 1
@@ -105,8 +104,7 @@ class LinkProxy:
         self.counters.duplicated += copies - 1
         for _ in range(copies):
             delay = max(0.0, imp.delay_s + self._rng.uniform(-imp.jitter_s, imp.jitter_s))
-            self._seq += 1
-            heapq.heappush(self._queue, (now + delay, self._seq, sock, dest, data, direction))
+            self._queue.push(now + delay, (sock, dest, data, direction))
 
     def close(self) -> None:
         self._stop.set()

@@ -79,7 +79,7 @@ class SitlHandle:
         self.port_base = free_port_base()
         self.server = SitlServer(self.mission, speed=speed, lockstep=lockstep,
                                  offboard_port_base=offboard_port_base or self.port_base,
-                                 local_port_base=self.port_base + 40, log=lambda m: None)
+                                 local_port_base=self.port_base + 40)
         self.server.mission_t0 = 0.0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.server.run, kwargs={"stop": self._stop.is_set},

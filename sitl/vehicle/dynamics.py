@@ -1,47 +1,30 @@
 """The paper's quadrotor model, eqs (2)-(7), for N vehicles at once.
 
-State rows (one per vehicle), NED world, FRD body:
-
-====  =========  =====================================================
-cols  symbol     meaning
-====  =========  =====================================================
-0:3   p_c        centre of mass position, NED, m
-3:6   v^b        body-frame velocity, m/s
-6:10  q          attitude, unit quaternion [w, x, y, z], body -> NED
-10:13 omega      body rates, rad/s
-13:17 w_rotor    rotor speeds, rad/s (follow the command, lagged or not)
-====  =========  =====================================================
-
+State rows as laid out in :mod:`sitl.vehicle.state` (NED world, FRD body).
 Pure: no I/O, no clocks. Fixed-step RK4; the quaternion is renormalised
 after each step. Ground contact holds the centre of mass at z <= 0.
+
+Eqs (4)-(7) are written once for numpy, as the polynomial coefficients of
+:class:`_PolynomialField`; :mod:`sitl.vehicle.kernels` writes them once more
+as compiled scalar code, and a unit test holds the two equal.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from companion.frames import GRAVITY, _Q_TO_G, _QQ_TO_R, _W_TO_SKEW
+from companion.frames import GRAVITY
 from companion.model import Airframe
+from sitl.vehicle.state import (P, Q, Q_TO_G, QQ_TO_R, ROTOR, STATE_SIZE, TORQUE, THRUST, V, W,
+                                W_TO_SKEW, Z, heading, initial_state, rotation_matrices, set_heading)
 
-P, V, Q, W, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
-STATE_SIZE = 17
+__all__ = ["P", "V", "Q", "W", "ROTOR", "STATE_SIZE", "QuadrotorDynamics", "initial_state",
+           "lag_substeps", "rotation_matrices"]
 
 
 def lag_substeps(dt: float, motor_time_constant: float) -> int:
     """RK4 sub-steps per physics step with motor lag: each at most 0.1 time constants."""
     return max(1, int(np.ceil(dt / (0.1 * motor_time_constant) - 1e-9)))
-
-
-def initial_state(positions, headings=None, airframe: Airframe | None = None) -> np.ndarray:
-    """Vehicles at rest and level at ``positions`` (N, 3), rotors stopped."""
-    positions = np.atleast_2d(np.asarray(positions, float))
-    n = positions.shape[0]
-    x = np.zeros((n, STATE_SIZE))
-    x[:, P] = positions
-    yaw = np.zeros(n) if headings is None else np.asarray(headings, float)
-    x[:, 6] = np.cos(yaw / 2)
-    x[:, 9] = np.sin(yaw / 2)
-    return x
 
 
 class QuadrotorDynamics:
@@ -84,27 +67,10 @@ class QuadrotorDynamics:
         return (w2 if efficiency is None else w2 * efficiency) @ self._alloc_t
 
     def derivative(self, x: np.ndarray, wrench: np.ndarray, force_b_acc=None) -> np.ndarray:
-        """x_dot for a wrench (N, 4) [T, tau]; force_b_acc is an extra body acceleration.
+        """x_dot (eqs 4-7) for a wrench (N, 4) [T, tau]; force_b_acc is an extra body acceleration.
 
-        The readable form of the model; the rotor columns of x_dot are zero.
-        """
-        n = x.shape[0]
-        v, q, w = x[:, V], x[:, Q], x[:, W]
-        qq = (q[:, :, None] * q[:, None, :]).reshape(n, 16)
-        R = (qq @ _QQ_TO_R).reshape(n, 3, 3)
-        Sw = (w @ _W_TO_SKEW).reshape(n, 3, 3)
-        cross = Sw @ np.stack([v, self._inertia * w], axis=2)  # [w x v, w x Jw]
-        dx = np.empty_like(x)
-        dx[:, P] = (R @ v[:, :, None])[:, :, 0]  # eq (4)
-        acc = self.gravity * R[:, 2, :] - cross[:, :, 0] - self._damping * v  # eq (5)
-        acc[:, 2] -= wrench[:, 0] * self._inv_mass
-        if force_b_acc is not None:
-            acc += force_b_acc
-        dx[:, V] = acc
-        dx[:, Q] = ((q @ _Q_TO_G).reshape(n, 4, 3) @ w[:, :, None])[:, :, 0]  # eq (7)
-        dx[:, W] = self._inv_inertia * (wrench[:, 1:] - cross[:, :, 1])  # eq (6)
-        dx[:, ROTOR] = 0.0
-        return dx
+        The rotor columns of x_dot are zero."""
+        return self._field(x, self._wrench_rates(wrench, force_b_acc))
 
     def step(self, x: np.ndarray, rotor_cmd: np.ndarray, force_n=None, rotor_efficiency=None) -> np.ndarray:
         """One RK4 step of dt."""
@@ -134,7 +100,7 @@ class QuadrotorDynamics:
             h = dt / self.lag_substeps  # one sub-step without motor lag
             for _ in range(self.lag_substeps):
                 x = self._rk4(f, x, cmd, h)
-            if self.ground and x[:, 2].max() > 0.0:
+            if self.ground and x[:, Z].max() > 0.0:
                 self._ground_contact(x)
         # The model keeps |q| = 1 exactly and RK4 drifts from it by O(dt^5) per
         # step: renormalising once per call (a few steps) keeps q a unit quaternion.
@@ -161,28 +127,21 @@ class QuadrotorDynamics:
         return rotors_at(x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4), r_end)
 
     def _vector_field(self, x, cmd, body_acc, eff=None):
-        """x -> x_dot for the held command; the polynomial form while numpy's
-        per-call cost dominates (small batches), the readable one otherwise."""
-        poly = x.shape[0] < 64
+        """x -> x_dot for the held command."""
         field = self._field
         if self.motor_lag:
             def f(s):
-                wrench = self.wrench(s[:, ROTOR], eff)
-                dx = (field(s, self._wrench_rates(wrench, body_acc)) if poly
-                      else self.derivative(s, wrench, body_acc))
+                dx = field(s, self._wrench_rates(self.wrench(s[:, ROTOR], eff), body_acc))
                 dx[:, ROTOR] = (cmd - s[:, ROTOR]) * self._inv_tau_m
                 return dx
             return f
-        wrench = self.wrench(cmd, eff)
-        if not poly:
-            return lambda s: self.derivative(s, wrench, body_acc)
-        return field.with_inputs(self._wrench_rates(wrench, body_acc))
+        return field.with_inputs(self._wrench_rates(self.wrench(cmd, eff), body_acc))
 
     def _wrench_rates(self, wrench: np.ndarray, body_acc) -> np.ndarray:
         """The part of x_dot that the inputs give: -T/m on v_z, J^-1 tau on omega."""
         c = np.zeros((wrench.shape[0], STATE_SIZE))
-        c[:, 5] = -wrench[:, 0] * self._inv_mass
-        c[:, W] = wrench[:, 1:] * self._inv_inertia
+        c[:, V.start + 2] = -wrench[:, THRUST] * self._inv_mass
+        c[:, W] = wrench[:, TORQUE] * self._inv_inertia
         if body_acc is not None:
             c[:, V] += body_acc
         return c
@@ -190,32 +149,20 @@ class QuadrotorDynamics:
     @staticmethod
     def _ground_contact(x: np.ndarray) -> None:
         """A vehicle that reaches z = 0 stops there, level, at its heading."""
-        rows = np.flatnonzero(x[:, 2] > 0.0)
-        x[rows, 2] = 0.0
-        x[rows, 3:6] = 0.0
-        x[rows, 10:13] = 0.0
-        qw, qz = x[rows, 6], x[rows, 9]
-        qx, qy = x[rows, 7], x[rows, 8]
-        yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        x[rows, 6:10] = 0.0
-        x[rows, 6] = np.cos(yaw / 2)
-        x[rows, 9] = np.sin(yaw / 2)
-
-
-def rotation_matrices(x: np.ndarray) -> np.ndarray:
-    """R_b^n (N, 3, 3) of the state rows."""
-    q = x[:, Q]
-    return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _QQ_TO_R).reshape(-1, 3, 3)
+        rows = np.flatnonzero(x[:, Z] > 0.0)
+        x[rows, Z] = 0.0
+        x[rows, V] = 0.0
+        x[rows, W] = 0.0
+        set_heading(x, rows, heading(x[rows, Q]))
 
 
 class _PolynomialField:
-    """The same vector field as :meth:`QuadrotorDynamics.derivative`, evaluated fast.
+    """Eqs (4)-(7) as a polynomial, the numpy form of the model.
 
     Every term of eqs (4)-(7) is a polynomial in s = [v, q, omega, 1]:
     R(q) v is cubic (q q v), gravity, S(omega) v, S(omega) J omega and
-    G(q) omega are quadratic, D v is linear. The coefficients are built from
-    the same tables as the readable form, so x_dot is two matmuls; a unit
-    test holds the two forms equal.
+    G(q) omega are quadratic, D v is linear, so x_dot is one matmul of the
+    monomials with coefficients built here from R(q), G(q) and S(omega).
     """
 
     def __init__(self, airframe: Airframe, gravity: float):
@@ -228,21 +175,21 @@ class _PolynomialField:
             for b in range(4):
                 for i in range(3):
                     for j in range(3):  # p_dot = R v, eq (4)
-                        c3[a, b, j, i] += _QQ_TO_R[4 * a + b, 3 * i + j]
+                        c3[a, b, j, P.start + i] += QQ_TO_R[4 * a + b, 3 * i + j]
                     # gravity in body axes, R^T e3 g = g * (row 3 of R)
-                    c2[iq + a, iq + b, 3 + i] += gravity * _QQ_TO_R[4 * a + b, 6 + i]
+                    c2[iq + a, iq + b, V.start + i] += gravity * QQ_TO_R[4 * a + b, 6 + i]
         for k in range(3):
             for i in range(3):
                 for j in range(3):
-                    s = _W_TO_SKEW[k, 3 * i + j]
-                    c2[iw + k, iv + j, 3 + i] -= s  # - omega x v, eq (5)
-                    c2[iw + k, iw + j, 10 + i] -= Jinv[i] * s * J[j]  # - J^-1 omega x J omega
+                    s = W_TO_SKEW[k, 3 * i + j]
+                    c2[iw + k, iv + j, V.start + i] -= s  # - omega x v, eq (5)
+                    c2[iw + k, iw + j, W.start + i] -= Jinv[i] * s * J[j]  # - J^-1 omega x J omega
         for i in range(3):
-            c2[iv + i, one, 3 + i] -= D[i]  # - D v
+            c2[iv + i, one, V.start + i] -= D[i]  # - D v
         for a in range(4):
             for r in range(4):
                 for c in range(3):
-                    c2[iq + a, iw + c, 6 + r] += _Q_TO_G[a, 3 * r + c]  # q_dot = G(q) omega
+                    c2[iq + a, iw + c, Q.start + r] += Q_TO_G[a, 3 * r + c]  # q_dot = G(q) omega
         # the last STATE_SIZE feature columns carry the input terms, with identity coefficients
         self._coeffs = np.vstack([c2.reshape(ns * ns, STATE_SIZE), c3.reshape(48, STATE_SIZE),
                                   np.eye(STATE_SIZE)])
@@ -261,7 +208,7 @@ class _PolynomialField:
         coeffs = self._coeffs
 
         def f(x: np.ndarray) -> np.ndarray:
-            s[:, :10] = x[:, 3:13]
+            s[:, :10] = x[:, V.start:W.stop]
             np.multiply(s[:, :, None], s[:, None, :], out=s2)
             np.multiply(s2[:, 3:7, 3:7, None], s[:, None, None, 0:3], out=qqv)
             return feats @ coeffs

@@ -26,7 +26,7 @@ def sitl_thread(port_base):
     def start(mission_name="paper_circle.yaml", speed=4.0, lockstep=False):
         mission = load_mission(MISSIONS / mission_name)
         server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=port_base,
-                            local_port_base=port_base + 40, log=lambda m: None)
+                            local_port_base=port_base + 40)
         stop = threading.Event()
         thread = threading.Thread(target=server.run, kwargs={"stop": stop.is_set}, daemon=True)
         thread.start()

@@ -188,7 +188,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_frames(port_base, tmp_path)
     d["sitl"] = {"signing_key_file": "key.txt"}
     mission = parse_mission(d, "m.yaml", base_dir=tmp_path)
     server = SitlServer(mission, speed=4.0, offboard_port_base=port_base, local_port_base=port_base + 40,
-                        log=lambda m: None, signing_key=load_key(key_file))
+                        signing_key=load_key(key_file))
     stop = threading.Event()
     thread = threading.Thread(target=server.run, kwargs={"stop": stop.is_set}, daemon=True)
     thread.start()

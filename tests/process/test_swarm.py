@@ -167,7 +167,7 @@ class Stack:
         self.base = free_port_base()
         self.mission = load_mission(mission_path)
         self.server = SitlServer(self.mission, speed=speed, offboard_port_base=self.base,
-                                 local_port_base=self.base + 40, log=lambda m: None)
+                                 local_port_base=self.base + 40)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self.server.run, kwargs={"stop": self.stop.is_set},
                                        daemon=True)
@@ -344,15 +344,14 @@ def test_companion_flies_from_attitude_and_position_streams(tmp_path):
     from sitl.mavlink.server import SitlServer
     base = free_port_base()
     mission = load_mission(MISSIONS / "paper_circle.yaml")
-    server = SitlServer(mission, lockstep=True, offboard_port_base=base, local_port_base=base + 40,
-                        log=lambda m: None)
+    server = SitlServer(mission, lockstep=True, offboard_port_base=base, local_port_base=base + 40)
     proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(MISSIONS / "paper_circle.yaml"),
                              "--vehicle", "Q1", "--mavlink", f"udpin:127.0.0.1:{base}", "--lockstep",
                              "--state-source", "attitude+position"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
         wait_for(lambda: server.endpoints[0].companion_seen_wall is not None, 30, "the companion",
-                 poll=lambda: server._serve_until(time.monotonic() + 0.05))
+                 poll=lambda: server.serve_until(time.monotonic() + 0.05))
         ap = server.autopilots[0]
         for _ in range(int(20 * 100)):  # 20 s of autopilot time, lockstep
             server.step()

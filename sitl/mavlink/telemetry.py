@@ -1,0 +1,152 @@
+"""Telemetry streams: which messages go out how often (MAV_CMD_SET_MESSAGE_INTERVAL,
+MAV_CMD_REQUEST_MESSAGE) and the builders of the state and status messages.
+
+Builders take (server, endpoint) and read the state as the sensors report it
+(``server.x_meas``); the sensor models are in :mod:`sitl.mavlink.sensors`.
+"""
+
+from __future__ import annotations
+
+from companion.frames import euler_from_rotation, quat_to_rotation
+from companion.link.mavlink_codec import mavlink
+from sitl.mavlink import sensors
+from sitl.mavlink.heartbeat import heartbeat_message
+from sitl.vehicle.state import P, Q, V, W, ned_velocity
+
+# Default stream rates (Hz); clients change them with MAV_CMD_SET_MESSAGE_INTERVAL.
+DEFAULT_STREAMS_HZ = {
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,  # before the attitude: a client pairing
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: 10.0,            # the two gets the same step's position
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 5.0,
+    mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: 5.0,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: 10.0,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC: 1.0,
+}
+STREAMABLE = set(DEFAULT_STREAMS_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                        mavlink.MAVLINK_MSG_ID_HEARTBEAT}
+_SENSORS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+                    | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+                    | mavlink.MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE | mavlink.MAV_SYS_STATUS_SENSOR_GPS
+                    | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS)
+
+
+class Telemetry:
+    def __init__(self, server):
+        self.s = server
+        for ep in server.transport.endpoints:
+            ep.streams_hz = dict(DEFAULT_STREAMS_HZ)
+
+    def send_due(self, ep) -> None:
+        """This tick's messages of every stream that is due."""
+        t, dt = self.s.t, self.s.dt_tick
+        for msg_id, hz in ep.streams_hz.items():
+            if hz <= 0:
+                continue
+            due = ep.next_due.get(msg_id, t)
+            if t + 1e-9 >= due:
+                self.s.transport.send(ep, BUILDERS[msg_id](self.s, ep))
+                period = max(1.0 / hz, dt)
+                ep.next_due[msg_id] = due + period if due + period > t else t + period
+
+    def set_interval(self, ep, msg_id: int, interval_us: float) -> int:
+        if msg_id not in STREAMABLE or msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if interval_us < 0:
+            ep.streams_hz[msg_id] = 0.0
+        elif interval_us == 0:
+            ep.streams_hz[msg_id] = DEFAULT_STREAMS_HZ.get(msg_id, 1.0)
+        else:
+            ep.streams_hz[msg_id] = 1e6 / interval_us
+        ep.next_due.pop(msg_id, None)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def send_requested(self, ep, msg_id: int) -> int:
+        build = BUILDERS.get(msg_id)
+        if build is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        self.s.transport.send(ep, build(self.s, ep))
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def stamp_of(self, ep, msg) -> int | None:
+        """time_boot_ms of a state sample a lockstep companion answers (ODOMETRY or
+        ATTITUDE_QUATERNION streamed at the control rate), else None."""
+        mid = msg.get_msgId()
+        if mid == mavlink.MAVLINK_MSG_ID_ODOMETRY:
+            stamp = int(round(msg.time_usec / 1000))
+        elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            stamp = int(msg.time_boot_ms)
+        else:
+            return None
+        return stamp if ep.streams_hz.get(mid, 0.0) >= 0.999 / self.s.dt_tick else None
+
+
+def _sys_status(s, ep):
+    return mavlink.MAVLink_sys_status_message(_SENSORS_PRESENT, _SENSORS_PRESENT, _SENSORS_PRESENT, 100,
+                                              16200, 500, 95, 0, ep.counters.rx_bad & 0xFFFF, 0, 0, 0, 0)
+
+
+def _attitude(s, ep):
+    x = s.x_meas[ep.index]
+    r, p, y = euler_from_rotation(quat_to_rotation(x[Q]))
+    return mavlink.MAVLink_attitude_message(s.time_boot_ms, r, p, y, *x[W])
+
+
+def _attitude_quaternion(s, ep):
+    x = s.x_meas[ep.index]
+    return mavlink.MAVLink_attitude_quaternion_message(s.time_boot_ms, *x[Q], *x[W], [0, 0, 0, 0])
+
+
+def _local_position(s, ep):
+    x = s.x_meas[ep.index]
+    return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *x[P], *ned_velocity(x))
+
+
+def _extended_sys_state(s, ep):
+    return mavlink.MAVLink_extended_sys_state_message(0, s.autopilots[ep.index].landed_state())
+
+
+def _odometry(s, ep):
+    x = s.x_meas[ep.index]
+    no_covariance = [float("nan")] + [0.0] * 20
+    return mavlink.MAVLink_odometry_message(
+        int(s.t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *x[P], list(x[Q]), *x[V],
+        *x[W], no_covariance, no_covariance, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def _autopilot_version(s, ep):
+    caps = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
+    return mavlink.MAVLink_autopilot_version_message(caps, 0x010F0400, 0, 0, 0, [0] * 8, [0] * 8,
+                                                     [0] * 8, 0, 0, ep.sysid, [0] * 18)
+
+
+def _system_time(s, ep):
+    return mavlink.MAVLink_system_time_message(int((s.boot_wall + s.t) * 1e6), s.time_boot_ms)
+
+
+def _timesync(s, ep):
+    return mavlink.MAVLink_timesync_message(0, int(s.t * 1e9))
+
+
+BUILDERS = {
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda s, ep: heartbeat_message(s.autopilots[ep.index]),
+    mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE: _attitude,
+    mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,
+    mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _local_position,
+    mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: sensors.global_position,
+    mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: sensors.highres_imu,
+    mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: _extended_sys_state,
+    mavlink.MAVLINK_MSG_ID_ALTITUDE: sensors.altitude,
+    mavlink.MAVLINK_MSG_ID_ODOMETRY: _odometry,
+    mavlink.MAVLINK_MSG_ID_HOME_POSITION: sensors.home_position,
+    mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _autopilot_version,
+    mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,
+    mavlink.MAVLINK_MSG_ID_TIMESYNC: _timesync,
+}

@@ -1,0 +1,24 @@
+"""Wall-clock instants of each tick's telemetry and of each vehicle's answer to it
+(the bench attaches one to a server as ``server.timing``)."""
+
+from __future__ import annotations
+
+
+class TickTiming:
+    def __init__(self, n: int):
+        self.tick_wall: dict[int, float] = {}  # time_boot_ms -> wall time the state went out
+        self.latency: list[list[float]] = [[] for _ in range(n)]  # state out -> setpoint in, s
+        self.arrivals: list[list[float]] = [[] for _ in range(n)]  # setpoint arrival wall times
+        self.stamps: list[list[int]] = [[] for _ in range(n)]  # the time_boot_ms each answers
+        self.recording = True
+
+    def on_tick(self, stamp_ms: int, wall: float) -> None:
+        if self.recording:
+            self.tick_wall[stamp_ms] = wall
+
+    def on_answer(self, i: int, stamp_ms: int, wall: float) -> None:
+        sent = self.tick_wall.get(stamp_ms)
+        if self.recording and sent is not None:
+            self.latency[i].append(wall - sent)
+            self.arrivals[i].append(wall)
+            self.stamps[i].append(stamp_ms)

@@ -1,0 +1,226 @@
+"""The SITL's MAVLink transport: one UDP endpoint per vehicle, datagrams in and out.
+
+Vehicle i is system i+1, component MAV_COMP_ID_AUTOPILOT1; it sends from
+``local_port_base + i`` to ``offboard_port_base + i`` (PX4: 14580 -> 14540)
+and answers whoever sent it valid MAVLink last. Each tick's telemetry goes
+out as datagrams of whole messages (at most ``BUNDLE_MAX_BYTES``), as
+ArduPilot packs UDP. Every frame passes through a link (:class:`DirectLink`
+here; :class:`sitl.testing.link_faults.FaultyLink` wraps it with the mission's
+link faults), so no fault lives in these paths.
+"""
+
+from __future__ import annotations
+
+import errno
+import select
+import socket
+import time
+from dataclasses import dataclass, field
+
+from companion.link.mavlink_codec import mavlink, new_codec, reset_parser
+from companion.link.signing import enable_signing
+from sitl.ports import PortInUseError
+
+BUNDLE_MAX_BYTES = 1200  # telemetry datagrams stay under a 1280-byte (IPv6 minimum) MTU
+
+
+@dataclass
+class LinkCounters:
+    rx_messages: int = 0
+    rx_bad: int = 0
+    rx_setpoints: int = 0
+    rx_setpoints_rejected: int = 0
+    rx_commands: int = 0
+    rx_ignored: int = 0
+    tx_messages: int = 0
+    lockstep_timeouts: int = 0
+    rx_lost_fault: int = 0  # frames dropped by a link_blackout / packet_loss fault
+    tx_lost_fault: int = 0
+
+
+@dataclass
+class Endpoint:
+    """One vehicle's MAVLink endpoint and what the services keep per link."""
+
+    index: int
+    sysid: int
+    sock: socket.socket
+    peer: tuple
+    mav: object
+    streams_hz: dict = field(default_factory=dict)  # message id -> Hz (telemetry streams)
+    next_due: dict = field(default_factory=dict)
+    counters: LinkCounters = field(default_factory=LinkCounters)
+    companion_seen_wall: float | None = None  # last companion heartbeat, monotonic wall time
+    bundle: list | None = None  # (frame, stamp) of this tick's telemetry, sent as datagrams
+
+
+class DirectLink:
+    """The link as it is: every frame goes, and every message acts, at once."""
+
+    def send(self, transport: Transport, ep: Endpoint, frame: bytes, stamp) -> None:
+        transport.transmit(ep, frame, stamp)
+
+    def receive(self, transport: Transport, ep: Endpoint, addr, msgs: list) -> None:
+        transport.accept(ep, addr, msgs)
+        for msg in msgs:
+            transport.deliver(ep, msg)
+
+    def send_now_allowed(self, ep: Endpoint) -> bool:
+        """May a frame go out outside the tick (a wall-clock heartbeat)?"""
+        return True
+
+    def release(self, transport: Transport) -> None:
+        """Deliver what is due at the start of a tick (nothing is ever held here)."""
+
+
+def _is_good(msg) -> bool:
+    return msg.get_type() != "BAD_DATA" and not isinstance(msg, mavlink.MAVLink_unknown)
+
+
+class Transport:
+    """The endpoints of every vehicle; ``on_message(ep, msg)`` handles what arrives,
+    ``stamp_of(ep, msg)`` says which state sample a frame carries (lockstep)."""
+
+    def __init__(self, vehicle_ids, bind_address: str, offboard_port_base: int, local_port_base: int,
+                 on_message, stamp_of, signing_key: bytes | None = None, link=None):
+        self.on_message = on_message
+        self.stamp_of = stamp_of
+        self.link = link or DirectLink()
+        self.on_sent = None  # callback(ep, stamp) per state sample sent (the lockstep gate)
+        self.on_frame = None  # callback(ep, frame) per frame in or out (the tlog)
+        self.endpoints: list[Endpoint] = []
+        try:
+            for i, vid in enumerate(vehicle_ids):
+                sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                self.endpoints.append(Endpoint(i, i + 1, sock, (bind_address, offboard_port_base + i),
+                                               new_codec(i + 1, mavlink.MAV_COMP_ID_AUTOPILOT1)))
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+                sock.setblocking(False)
+                try:
+                    sock.bind((bind_address, local_port_base + i))
+                except OSError as exc:
+                    if exc.errno == errno.EADDRINUSE:
+                        raise PortInUseError(local_port_base + i, f"the SITL endpoint of {vid}") from None
+                    raise
+        except OSError:
+            self.close()
+            raise
+        self.signing = signing_key is not None
+        if signing_key is not None:
+            for ep in self.endpoints:
+                enable_signing(ep.mav, signing_key, link_id=ep.index)
+        self._by_sock = {ep.sock: ep for ep in self.endpoints}
+
+    def close(self) -> None:
+        for ep in self.endpoints:
+            ep.sock.close()
+
+    # -- out ----------------------------------------------------------------
+    def begin_tick(self) -> None:
+        """Collect this tick's frames per endpoint (sent by end_tick); release held frames."""
+        for ep in self.endpoints:
+            ep.bundle = []
+        self.link.release(self)
+
+    def end_tick(self) -> None:
+        for ep in self.endpoints:
+            frames, ep.bundle = ep.bundle, None
+            start, size = 0, 0
+            for k, (frame, _) in enumerate(frames):
+                if size and size + len(frame) > BUNDLE_MAX_BYTES:
+                    self._send_frames(ep, frames[start:k])
+                    start, size = k, 0
+                size += len(frame)
+            if frames:
+                self._send_frames(ep, frames[start:])
+
+    def send(self, ep: Endpoint, msg) -> None:
+        """A message to the vehicle's peer, through the link."""
+        self.link.send(self, ep, msg.pack(ep.mav), self.stamp_of(ep, msg))
+
+    def send_now(self, ep: Endpoint, msg) -> None:
+        """A frame outside the tick's bundle and any delay (liveness while the clock stalls)."""
+        if self.link.send_now_allowed(ep):
+            self.transmit(ep, msg.pack(ep.mav), None)
+
+    def transmit(self, ep: Endpoint, frame: bytes, stamp) -> None:
+        """The link lets ``frame`` go: into the tick's bundle, or out now."""
+        if self.on_frame is not None:
+            self.on_frame(ep, frame)
+        if ep.bundle is not None:
+            ep.bundle.append((frame, stamp))
+            return
+        self._sendto(ep, frame, [stamp])
+
+    def _send_frames(self, ep: Endpoint, frames) -> None:
+        self._sendto(ep, b"".join(f for f, _ in frames), [st for _, st in frames], len(frames))
+
+    def _sendto(self, ep: Endpoint, data: bytes, stamps, count: int = 1) -> None:
+        try:
+            ep.sock.sendto(data, ep.peer)
+            ep.counters.tx_messages += count
+        except OSError:
+            return
+        if self.on_sent is not None:
+            for stamp in stamps:
+                if stamp is not None:  # a state sample a companion answers
+                    self.on_sent(ep, stamp)
+
+    # -- in -----------------------------------------------------------------
+    def poll(self) -> None:
+        for ep in self.endpoints:
+            self.drain(ep)
+
+    def wait_readable(self, endpoints, timeout_s: float) -> None:
+        """Block until one of ``endpoints`` has a datagram (or the timeout), then drain those."""
+        ready, _, _ = select.select([ep.sock for ep in endpoints], [], [], max(0.0, timeout_s))
+        for s in ready:
+            self.drain(self._by_sock[s])
+
+    def drain(self, ep: Endpoint) -> None:
+        while True:
+            try:
+                data, addr = ep.sock.recvfrom(65535)
+            except OSError:  # BlockingIOError, InterruptedError: nothing (more) to read
+                return
+            reset_parser(ep.mav)
+            try:
+                msgs = ep.mav.parse_buffer(data) or []
+            except Exception:  # noqa: BLE001 - malformed input is counted, never fatal
+                ep.counters.rx_bad += 1
+                continue
+            if ep.mav.buf_len() > 0:  # a truncated frame at the end of the datagram
+                ep.counters.rx_bad += 1
+            self.link.receive(self, ep, addr, msgs)
+
+    def accept(self, ep: Endpoint, addr, msgs) -> list:
+        """A datagram arrived through the link: its sender becomes the peer if it spoke
+        valid MAVLink; returns those valid messages."""
+        good = [m for m in msgs if _is_good(m)]
+        if good:
+            ep.peer = addr
+            if self.on_frame is not None:
+                for m in good:
+                    self.on_frame(ep, bytes(m.get_msgbuf()))
+        return good
+
+    def deliver(self, ep: Endpoint, msg) -> None:
+        if not _is_good(msg):  # unknown ids: CRC unchecked
+            ep.counters.rx_bad += 1
+            return
+        ep.counters.rx_messages += 1
+        if getattr(msg, "target_system", 0) not in (0, ep.sysid):
+            ep.counters.rx_ignored += 1
+            return
+        self.on_message(ep, msg)
+
+    def serve_until(self, wall_target: float, every=None) -> None:
+        """Answer traffic until the monotonic wall clock reaches ``wall_target``;
+        ``every()`` runs at least every 50 ms (heartbeats while the clock stalls)."""
+        while True:
+            if every is not None:
+                every()
+            now = time.monotonic()
+            if now >= wall_target:
+                return
+            self.wait_readable(self.endpoints, min(wall_target - now, 0.05))

@@ -1,0 +1,67 @@
+"""The simulated vehicles of one mission and what each autopilot output makes them do.
+
+Per control tick: offboard rate setpoints go to the rate loop as they are,
+offboard attitude setpoints through an attitude P loop, the autopilot's own
+position modes through :mod:`sitl.vehicle.position_control`; then the inner
+loop (rate loop -> mixer -> dynamics) advances the physics to the next tick.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.frames import quat_to_rotation
+from sitl.vehicle.inner_loop import InnerLoop
+from sitl.vehicle.position_control import PositionControl, attitude_rates
+from sitl.vehicle.state import P, V, initial_state, landed, rotation_matrices
+
+OFFBOARD_ATTITUDE_P = 6.0  # 1/s, the attitude loop under offboard attitude setpoints
+
+
+class Fleet:
+    def __init__(self, mission, backend: str = "auto"):
+        sim = mission.spec.simulation
+        af = mission.airframe
+        self.n = len(mission.vehicles)
+        self.dt_tick = 1.0 / sim.control_rate_hz
+        substeps = int(round(sim.physics_rate_hz / sim.control_rate_hz))
+        self.inner = InnerLoop(af, 1.0 / sim.physics_rate_hz, substeps, self.n, motor_lag=sim.motor_lag,
+                               backend=backend)
+        self.mixer, self.rate_loop = self.inner.mixer, self.inner.rate_loop
+        self.max_thrust = af.max_total_thrust
+        self.position = PositionControl(self.n, af.hover_thrust_fraction)
+        self.x = initial_state([v.start for v in mission.vehicles], [v.start_heading for v in mission.vehicles])
+        self.last_wrench = np.zeros((self.n, 4))  # [T, tau] of the last physics step
+
+    def landed(self, i: int) -> bool:
+        return landed(self.x[i])
+
+    def step(self, outputs, force=None, efficiency=None) -> None:
+        """Advance one control tick under the autopilots' ``outputs`` (one per vehicle)."""
+        n = self.n
+        R = rotation_matrices(self.x)
+        rate_sp = np.zeros((n, 3))
+        thrust = np.zeros(n)
+        kinds = [o.kind for o in outputs]
+        for i, kind in enumerate(kinds):
+            if kind in ("rates", "attitude"):
+                sp = outputs[i].setpoint
+                thrust[i] = sp.thrust * self.max_thrust
+                rate_sp[i] = sp.rates if sp.rates is not None else attitude_rates(
+                    R[i:i + 1], quat_to_rotation(sp.attitude)[None], OFFBOARD_ATTITUDE_P)[0]
+        pos_rows = [i for i, k in enumerate(kinds) if k == "position"]
+        if pos_rows:
+            x = self.x[pos_rows]
+            v_ned = np.einsum("nij,nj->ni", R[pos_rows], x[:, V])
+            rates, frac = self.position.update(
+                pos_rows, x[:, P], v_ned, R[pos_rows], np.array([outputs[i].target for i in pos_rows]),
+                np.array([outputs[i].climb_rate for i in pos_rows]), self.dt_tick)
+            rate_sp[pos_rows] = rates
+            thrust[pos_rows] = frac * self.max_thrust
+        idle = np.array([k == "idle" for k in kinds])
+        self.position.release([i for i, k in enumerate(kinds) if k != "position"])
+        for i in np.flatnonzero(idle):
+            self.rate_loop.reset(i)
+        self.x, rotors = self.inner.tick(self.x, rate_sp, thrust, ~idle, np.zeros((n, 4)), idle,
+                                         force, efficiency)
+        self.last_wrench = self.mixer.wrench(rotors)

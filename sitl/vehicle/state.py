@@ -1,0 +1,91 @@
+"""The simulated vehicles' state: one row of ``STATE_SIZE`` per vehicle, NED world, FRD body.
+
+====  =======  =====================================================
+cols  name     meaning
+====  =======  =====================================================
+0:3   P        centre of mass position p_c, NED, m
+3:6   V        body-frame velocity v^b, m/s
+6:10  Q        attitude, unit quaternion [w, x, y, z], body -> NED
+10:13 W        body rates omega, rad/s
+13:17 ROTOR    rotor speeds, rad/s
+====  =======  =====================================================
+
+Wrenches cross every module boundary of ``sitl`` in one order,
+``[T, tau_x, tau_y, tau_z]`` (N, N m): ``THRUST`` and ``TORQUE`` index them.
+
+The quadratic and linear maps below turn R(q), G(q) and S(omega) into one
+matmul for batched code; they are taken from the public functions of
+:mod:`companion.frames` once, at import (exact: their coefficients are small
+integers and halves).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.frames import quat_rate_matrix, quat_to_rotation, skew
+
+P, V, Q, W, ROTOR = slice(0, 3), slice(3, 6), slice(6, 10), slice(10, 13), slice(13, 17)
+STATE_SIZE = 17
+Z = 2  # the altitude column (down positive)
+QW, QZ = 6, 9  # the quaternion's scalar and z columns (a heading-only attitude)
+THRUST, TORQUE = 0, slice(1, 4)  # in a wrench [T, tau_x, tau_y, tau_z]
+
+# The one landed rule: at the ground (within 1 mm) and (nearly) still.
+GROUND_TOLERANCE_M = 1e-3
+LANDED_SPEED_M_S = 0.2
+
+
+def _quadratic_table(fn) -> np.ndarray:
+    """(16, 9) C with fn(q) = reshape((q q^T).ravel() @ C) for a quadratic ``fn``."""
+    e = np.eye(4)
+    table = np.zeros((16, 9))
+    for a in range(4):
+        table[5 * a] = fn(e[a]).ravel()
+        for b in range(a + 1, 4):
+            table[4 * a + b] = (fn(e[a] + e[b]) - fn(e[a]) - fn(e[b])).ravel()
+    return table
+
+
+QQ_TO_R = _quadratic_table(quat_to_rotation)  # R(q) from q (x) q
+Q_TO_G = quat_rate_matrix(np.eye(4)).reshape(4, 12)  # q_dot = reshape(q @ Q_TO_G) omega
+W_TO_SKEW = skew(np.eye(3)).reshape(3, 9)  # S(omega) = reshape(omega @ W_TO_SKEW)
+
+
+def initial_state(positions, headings=None) -> np.ndarray:
+    """Vehicles at rest and level at ``positions`` (N, 3), heading ``headings`` (rad), rotors stopped."""
+    positions = np.atleast_2d(np.asarray(positions, float))
+    x = np.zeros((positions.shape[0], STATE_SIZE))
+    x[:, P] = positions
+    yaw = np.zeros(len(x)) if headings is None else np.asarray(headings, float)
+    set_heading(x, slice(None), yaw)
+    return x
+
+
+def set_heading(x: np.ndarray, rows, yaw) -> None:
+    """Level attitude at heading ``yaw`` for ``rows`` of x, in place."""
+    x[rows, Q] = 0.0
+    x[rows, QW] = np.cos(np.asarray(yaw) / 2)
+    x[rows, QZ] = np.sin(np.asarray(yaw) / 2)
+
+
+def heading(q: np.ndarray) -> np.ndarray:
+    """Yaw (rad) of quaternions (..., 4)."""
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+
+
+def rotation_matrices(x: np.ndarray) -> np.ndarray:
+    """R_b^n (N, 3, 3) of the state rows."""
+    q = x[:, Q]
+    return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ QQ_TO_R).reshape(-1, 3, 3)
+
+
+def ned_velocity(row: np.ndarray) -> np.ndarray:
+    """Velocity in NED (3,) of one state row."""
+    return quat_to_rotation(row[Q]) @ row[V]
+
+
+def landed(row: np.ndarray) -> bool:
+    """The SITL's landed detector for one state row (the autopilot and the sensors use it)."""
+    return bool(row[Z] >= -GROUND_TOLERANCE_M and float(np.abs(row[V]).max()) < LANDED_SPEED_M_S)
