@@ -12,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 
 GRAVITY = 9.81  # m/s^2, the paper's g
-E3 = np.array([0.0, 0.0, 1.0])
 
 # Linear maps from q (x) q and from q to the rotation matrix and to the
 # quaternion-rate matrix; they turn the usual formulas into a single matmul
@@ -122,11 +121,6 @@ def euler_from_rotation(R: np.ndarray) -> np.ndarray:
     pitch = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
     return np.stack([roll, pitch, yaw], axis=-1)
-
-
-def tilt_angle(R: np.ndarray) -> np.ndarray:
-    """Angle in radians between body z and NED z (batched)."""
-    return np.arccos(np.clip(np.asarray(R)[..., 2, 2], -1.0, 1.0))
 
 
 _ENU_NED = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])

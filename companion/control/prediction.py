@@ -17,6 +17,7 @@ import numpy as np
 
 from companion.control.saturated import ControllerModel
 from companion.frames import cross, skew
+from companion.state import THRUST, TORQUE
 
 
 def predict_state(model: ControllerModel, p_c, R, v_b, w, wrench, h: float):
@@ -30,9 +31,9 @@ def predict_state(model: ControllerModel, p_c, R, v_b, w, wrench, h: float):
         return p_c, R, v_b, w
     wrench = np.asarray(wrench, float)
     J = model.inertia
-    w_dot = (wrench[..., 1:] - cross(w, J * w)) / J
+    w_dot = (wrench[..., TORQUE] - cross(w, J * w)) / J
     v_dot = model.gravity * R[..., 2, :] - cross(w, v_b) - model.damping * v_b
-    v_dot[..., 2] -= wrench[..., 0] / model.mass
+    v_dot[..., 2] -= wrench[..., THRUST] / model.mass
     # d(R v)/dt = R (w x v + v_dot): the mean velocity over the step
     p_dot = np.einsum("...ij,...j->...i", R, v_b + 0.5 * h * (v_dot + cross(w, v_b)))
     R_h = R @ _exp_so3(h * w + (0.5 * h * h) * w_dot)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from companion.frames import cross
+from companion.state import THRUST, TORQUE
 
 
 @dataclass(frozen=True)
@@ -30,14 +31,8 @@ def rate_setpoint(model: RateLoopModel, wrench, omega_mid):
     wrench = np.asarray(wrench, float)
     J = model.inertia
     w = np.asarray(omega_mid, float)
-    alpha = (wrench[..., 1:] - cross(w, J * w)) / J
+    alpha = (wrench[..., TORQUE] - cross(w, J * w)) / J
     rates = w + alpha / model.bandwidth
-    thrust = np.clip(wrench[..., 0] / model.max_thrust, 0.0, 1.0)
+    thrust = np.clip(wrench[..., THRUST] / model.max_thrust, 0.0, 1.0)
     return rates, thrust
 
-
-def realised_torque(model: RateLoopModel, rates, omega):
-    """The inverse, for tests and diagnostics: the torque the rate loop produces."""
-    J = model.inertia
-    w = np.asarray(omega, float)
-    return J * model.bandwidth * (np.asarray(rates) - w) + cross(w, J * w)

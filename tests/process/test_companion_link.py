@@ -8,6 +8,8 @@ from harness import free_port_base
 from companion.link.mavlink import MavlinkLink
 from companion.link.mavlink_codec import mavlink, new_codec
 
+pytestmark = pytest.mark.process
+
 
 def _autopilot_frames():
     ap = new_codec(1, mavlink.MAV_COMP_ID_AUTOPILOT1)

@@ -10,7 +10,7 @@ from harness import free_port_base, wait_for
 from companion.peers.table import PeerTable
 from companion.peers.zenoh_link import ZenohPeers, ZenohSettings
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.process]
 
 
 def _config(tmp_path, name, user, password):

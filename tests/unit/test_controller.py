@@ -6,7 +6,7 @@ from companion.control.prediction import predict_state
 from companion.control.saturated import (closed_loop_e2_dot, control, displaced_point,
                                          displaced_point_velocity, lyapunov_v1, swing_term,
                                          yaw_torque, YawGains)
-from companion.frames import cross, quat_to_rotation
+from companion.frames import GRAVITY, cross, quat_to_rotation
 from sitl.vehicle.dynamics import QuadrotorDynamics
 
 
@@ -61,7 +61,7 @@ def test_swing_damping_adds_exactly_its_term(model, airframe, rng):
 
 def test_hover_needs_weight_and_no_torque(model):
     u = control(model, np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
-    assert np.allclose(u, [0.0, 0.0, model.mass * 9.81])
+    assert np.allclose(u, [0.0, 0.0, model.mass * GRAVITY])
 
 
 def test_batched_equals_single(model, rng):
@@ -136,14 +136,12 @@ def test_yaw_torque_holds_heading(model):
 
 
 def test_companion_never_sends_rates_an_autopilot_cannot_take():
-    from companion.mission import load_mission
-    from companion.runtime import MAX_RATE_RAD_S, Companion
-    from conftest import MISSIONS
+    from companion.core.events import OutputNotFinite, RateClipped
+    from companion.core.limits import MAX_RATE_RAD_S, limit_setpoint
 
-    class NoLink:  # the pure part under test needs no link
-        pass
-    comp = Companion(load_mission(MISSIONS / "paper_circle.yaml"), "Q1", NoLink(), log=lambda m: None)
-    rates, thrust = comp._limited(np.array([1e40, -3.0, 0.5]), 0.4)
+    events = []
+    rates, thrust = limit_setpoint(np.array([1e40, -3.0, 0.5]), 0.4, 0.3, events)
     assert np.allclose(rates, [MAX_RATE_RAD_S, -3.0, 0.5]) and thrust == 0.4
-    rates, thrust = comp._limited(np.array([np.nan, 0.0, 0.0]), 0.4)
-    assert np.all(rates == 0) and 0 < thrust < 1
+    assert events == [RateClipped(1e40)]
+    rates, thrust = limit_setpoint(np.array([np.nan, 0.0, 0.0]), 0.4, 0.3, events)
+    assert np.all(rates == 0) and thrust == 0.3 and events[-1] == OutputNotFinite()

@@ -66,7 +66,7 @@ def test_status_changes_are_logged_once_each():
     t.on_payload("Q2", encode("Q2", 2, 5_000_000, [5, 0, 0], [0, 0, 0]), 5.0)
     t.note_status_changes(5.01)
     assert t.events[-1] == ("fresh", "Q2")
-    t.drop_partitioned()
+    t.note_dropped("partition")
     assert t.dropped == {"partition": 1}
 
 
@@ -123,3 +123,41 @@ def test_age_histogram_keeps_whole_millisecond_ages_exactly(ms, q):
     assert h.percentile(q) == pytest.approx(np.percentile(inside, q, method="inverted_cdf"), abs=1e-12)
     assert h.count == len(ms) and h.max_s == pytest.approx(max(ms) * 1e-3)
     assert h.counts.nbytes == 11000 * 8  # the same for any number of ages
+
+
+class _Source:  # a peer source with ZenohPeers' interface, fed by hand
+    def __init__(self, own_id):
+        self.table = PeerTable(own_id)
+        self.queue, self.sent = [], []
+        self.published = 0
+
+    def publish(self, time_us, position, velocity):
+        self.sent.append(time_us)
+        self.published += 1
+
+    def take(self):
+        while self.queue:
+            yield self.queue.pop(0)
+
+    def close(self):
+        pass
+
+
+def test_a_partition_window_cuts_states_both_ways_but_not_tokens():
+    from companion.peers.faults import PartitionedPeers
+    inner = _Source("Q1")
+    t0 = [None]
+    peers = PartitionedPeers(inner, [(2.0, 3.0)], lambda: t0[0])
+    state = ("state", "Q2", encode("Q2", 1, 1_000_000, [5, 0, 0], [0, 0, 0]))
+    inner.queue += [("alive", "Q2", True), state]
+    peers.pump(0.5)  # before the mission clock runs: no partition
+    assert "Q2" in peers.table.peers and peers.table.alive == {"Q2"}
+    t0[0] = 1.0
+    peers.publish(2_999_000, [0, 0, 0], [0, 0, 0])  # mission t = 1.999 s
+    peers.publish(3_000_000, [0, 0, 0], [0, 0, 0])  # 2.0 s: cut
+    inner.queue += [state, ("alive", "Q3", True)]
+    peers.pump(3.5)
+    assert inner.sent == [2_999_000] and peers.table.dropped == {"partition": 1}
+    assert peers.table.alive == {"Q2", "Q3"}
+    peers.publish(4_000_000, [0, 0, 0], [0, 0, 0])  # 3.0 s: over
+    assert inner.sent == [2_999_000, 4_000_000] and peers.published == 2

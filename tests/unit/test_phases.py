@@ -1,0 +1,180 @@
+"""The phase machine: exact transitions and actions, no sockets or clocks."""
+
+import pytest
+
+from companion.core.events import (Ack, AutopilotLost, Changed, Command, Connected, Control, Heartbeat,
+                                   KeepAlive, Notice, RequestStreams, RestartReference, Sample,
+                                   SetThrustOption, StatusText, Stop, ThrustOption)
+from companion.core.phases import (EXIT_ABORTED, EXIT_DONE, EXIT_LINK, Phase, PhaseConfig, PhaseMachine,
+                                   PhaseState, advance)
+from companion.link.mavlink_codec import mavlink
+
+ACCEPTED, DENIED = mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_DENIED
+SET_MODE, ARM = mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+CFG = PhaseConfig(duration_s=5.0)
+
+
+def _actions(out):
+    return [o for o in out if not isinstance(o, Changed)]
+
+
+def _engaged(cfg=CFG):
+    """Connect, stream 1 s, offboard, arm: engaged at t = 1.02 s (mission time 0)."""
+    m = PhaseMachine(cfg)
+    assert _actions(m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))) == [RequestStreams(None)]
+    assert m.phase is Phase.STREAM
+    assert m.handle(Sample(0.0)) == [KeepAlive()]
+    assert m.handle(Sample(0.99)) == [KeepAlive()]
+    assert _actions(m.handle(Sample(1.0))) == [Command("offboard"), KeepAlive()]
+    assert m.phase is Phase.OFFBOARD
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.ARM
+    assert _actions(m.handle(Sample(1.01))) == [Command("arm"), KeepAlive()]  # before its setpoint
+    m.handle(Ack(ARM, ACCEPTED))
+    assert m.phase is Phase.TAKEOFF
+    assert _actions(m.handle(Sample(1.02))) == [Control(0.0)]
+    assert m.phase is Phase.ENGAGED and m.state.t0 == 1.02
+    return m
+
+
+def test_nominal_flight_visits_every_phase_in_order_and_ends_on_the_ack():
+    m = _engaged()
+    assert m.handle(Sample(3.52)) == [Control(pytest.approx(2.5, abs=1e-9))]
+    out = m.handle(Sample(6.02))  # mission time 5 s: up
+    assert _actions(out) == [Command("hold"), KeepAlive()]
+    assert m.phase is Phase.ENDING
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_DONE
+    assert [(c.old, c.new) for c in m.history] == [
+        (Phase.CONNECT, Phase.READY), (Phase.READY, Phase.STREAM), (Phase.STREAM, Phase.OFFBOARD),
+        (Phase.OFFBOARD, Phase.ARM), (Phase.ARM, Phase.TAKEOFF), (Phase.TAKEOFF, Phase.ENGAGED),
+        (Phase.ENGAGED, Phase.ENDING), (Phase.ENDING, Phase.DONE)]
+    assert [c.time_s for c in m.history][2:] == [1.0, 1.0, 1.01, 1.02, 6.02, 6.02]
+    assert m.handle(Sample(7.0)) == []  # done is final
+
+
+def test_land_is_the_end_action_when_the_mission_says_so():
+    m = _engaged(PhaseConfig(duration_s=1.0, end_action="land"))
+    assert _actions(m.handle(Sample(2.02))) == [Command("land"), KeepAlive()]
+
+
+def test_refused_offboard_streams_again_and_asks_at_the_next_sample():
+    m = PhaseMachine(CFG)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m.handle(Sample(0.0))
+    m.handle(Sample(1.0))
+    m.handle(Ack(SET_MODE, DENIED))
+    assert m.phase is Phase.STREAM and m.history[-1].reason == "offboard refused (result 2); retrying"
+    assert _actions(m.handle(Sample(1.01))) == [Command("offboard"), KeepAlive()]
+
+
+def test_refused_arming_aborts_with_the_autopilots_reason():
+    m = PhaseMachine(CFG)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    for t in (0.0, 1.0):
+        m.handle(Sample(t))
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    m.handle(Sample(1.01))
+    assert m.handle(StatusText(4, "Arming denied: busy")) == [Notice("autopilot says",
+                                                                     "autopilot says: Arming denied: busy")]
+    m.handle(Ack(ARM, DENIED))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason == "arming refused (result 2: Arming denied: busy); aborting"
+
+
+def test_acks_of_other_commands_or_phases_change_nothing():
+    m = _engaged()
+    before = m.state
+    assert m.handle(Ack(SET_MODE, ACCEPTED)) == [] and m.handle(Ack(ARM, DENIED)) == []
+    assert m.state == before
+
+
+@pytest.mark.parametrize("armed", [True, False])
+def test_leaving_offboard_aborts_unless_reengaging(armed):
+    m = _engaged()
+    assert m.handle(Heartbeat(True, True, "OFFBOARD")) == []
+    out = m.handle(Heartbeat(armed, False, "HOLD"))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED and _actions(out) == []
+    assert "not re-engaging (companion.reengage: never)" in out[0].reason
+
+
+def test_reengagement_waits_for_a_healthy_link_and_keeps_the_mission_clock():
+    m = _engaged(PhaseConfig(duration_s=50.0, reengage="auto", rejoin_after_s=2.0))
+    m.handle(Sample(10.02))
+    out = m.handle(Heartbeat(True, False, "HOLD"))
+    assert _actions(out) == [RestartReference()] and m.phase is Phase.STREAM
+    assert m.handle(Sample(11.0)) == [KeepAlive()]  # the healthy period starts here
+    assert m.handle(Sample(12.99)) == [KeepAlive()]
+    assert _actions(m.handle(Sample(13.0))) == [Command("offboard"), KeepAlive()]
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    m.handle(Sample(13.01))
+    m.handle(Ack(ARM, ACCEPTED))
+    assert m.handle(Sample(13.02))[-1] == Control(pytest.approx(12.0, abs=1e-9))
+    assert m.state.t0 == 1.02
+    assert sum(c.new is Phase.ENGAGED for c in m.history) == 2
+
+
+def test_disarmed_vehicle_is_not_reengaged():
+    m = _engaged(PhaseConfig(duration_s=50.0, reengage="auto"))
+    m.handle(Heartbeat(False, False, "LAND"))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+
+
+def test_peers_are_awaited_at_most_peer_wait_s():
+    m = PhaseMachine(CFG)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m.handle(Sample(0.0, ("Q2",)))
+    assert m.handle(Sample(5.0, ("Q2",))) == [KeepAlive()]
+    assert _actions(m.handle(Sample(20.0, ("Q2",)))) == [KeepAlive()]
+    out = m.handle(Sample(20.01, ("Q2",)))
+    assert _actions(out) == [Notice("peers missing", "engaging without peers ['Q2']"), Command("offboard"),
+                             KeepAlive()]
+    m2 = PhaseMachine(CFG)
+    m2.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m2.handle(Sample(0.0, ("Q2",)))
+    assert _actions(m2.handle(Sample(1.5))) == [Command("offboard"), KeepAlive()]  # heard: go
+
+
+ARDU = PhaseConfig(duration_s=5.0, thrust_param="GUID_OPTIONS", thrust_bit=8)
+
+
+def test_thrust_option_read_right_makes_the_vehicle_ready():
+    m = PhaseMachine(ARDU)
+    assert _actions(m.handle(Connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))) == [RequestStreams("GUID_OPTIONS")]
+    assert m.phase is Phase.READY
+    assert m.handle(Sample(0.0)) == [KeepAlive()]
+    assert m.handle(Sample(2.0)) == [KeepAlive()]  # not ready: no offboard request
+    m.handle(ThrustOption(8 | 1))
+    assert m.phase is Phase.STREAM
+    assert _actions(m.handle(Sample(2.01))) == [Command("offboard"), KeepAlive()]
+
+
+def test_thrust_option_is_set_when_allowed_and_refused_otherwise():
+    import dataclasses
+    m = PhaseMachine(dataclasses.replace(ARDU, may_set_thrust_option=True))
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    assert _actions(m.handle(ThrustOption(1)))[-1] == SetThrustOption(9)
+    assert m.phase is Phase.READY
+    m = PhaseMachine(ARDU)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    m.handle(ThrustOption(0))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason.startswith("refusing to fly: GUID_OPTIONS = 0 lacks bit 8")
+
+
+def test_stop_and_a_lost_autopilot_end_the_run_with_their_codes():
+    m = _engaged()
+    m.handle(Stop())
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_DONE
+    m = _engaged()
+    m.handle(AutopilotLost(3.0))
+    assert m.state.exit_code == EXIT_LINK
+    assert m.history[-1].reason == "autopilot lost: no heartbeat for 3 s; stopped commanding"
+
+
+def test_advance_is_pure():
+    st = PhaseState()
+    st2, out = advance(CFG, st, Connected(mavlink.MAV_AUTOPILOT_PX4))
+    assert st == PhaseState() and st2.phase is Phase.STREAM
+    assert advance(CFG, st, Connected(mavlink.MAV_AUTOPILOT_PX4)) == (st2, out)
+    assert advance(CFG, st, Sample(1.0)) == (st, [])  # no samples before the autopilot is found
