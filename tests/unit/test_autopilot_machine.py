@@ -1,0 +1,127 @@
+"""The SITL autopilot's flight logic as a pure state machine: modes, arming, failsafes."""
+
+import numpy as np
+import pytest
+
+from companion.link.mavlink_codec import mavlink
+from sitl.autopilot.machine import (FORCE_DISARM_MAGIC, PX4_AUTO_LOITER, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD,
+                                    Autopilot, Mode, Params, Setpoint)
+
+AIR = np.array([0.0, 0.0, -10.0])
+GROUND = np.zeros(3)
+SET_MODE = mavlink.MAV_CMD_DO_SET_MODE
+ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+CUSTOM = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+
+def stream(ap, t0, t1, hz=50.0, rates=(0.0, 0.0, 0.0), thrust=0.5):
+    for t in np.arange(t0, t1, 1.0 / hz):
+        ap.on_setpoint(Setpoint(float(t), np.array(rates), None, thrust))
+
+
+def texts(ap):
+    return [text for _, text in ap.take_messages()]
+
+
+def engaged(t=1.0):
+    ap = Autopilot()
+    stream(ap, 0.0, t)
+    assert ap.command(t, SET_MODE, [CUSTOM, PX4_MAIN_OFFBOARD, 0], GROUND) == mavlink.MAV_RESULT_ACCEPTED
+    assert ap.command(t, ARM, [1, 0], GROUND) == mavlink.MAV_RESULT_ACCEPTED
+    ap.take_messages()
+    return ap
+
+
+def test_starts_disarmed_in_hold_and_idles():
+    ap = Autopilot()
+    assert not ap.armed and ap.mode is Mode.HOLD
+    assert ap.update(0.0, GROUND, True).kind == "idle"
+    assert ap.landed_state() == mavlink.MAV_LANDED_STATE_ON_GROUND
+
+
+def test_offboard_needs_a_stream_above_2_hz():
+    ap = Autopilot()
+    assert ap.command(0.0, SET_MODE, [CUSTOM, PX4_MAIN_OFFBOARD, 0], GROUND) \
+        == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    assert any("denied" in m for m in texts(ap))
+    stream(ap, 0.0, 1.0, hz=1.5)
+    assert ap.stream_rate_hz(1.0) <= 2.0
+    stream(ap, 1.0, 2.0)
+    assert ap.command(2.0, SET_MODE, [CUSTOM, PX4_MAIN_OFFBOARD, 0], GROUND) == mavlink.MAV_RESULT_ACCEPTED
+    assert ap.mode is Mode.OFFBOARD and "Mode changed to Offboard" in texts(ap)
+
+
+def test_set_mode_without_the_custom_flag_or_an_unknown_mode_is_unsupported():
+    ap = Autopilot()
+    assert ap.command(0.0, SET_MODE, [0, PX4_MAIN_AUTO, PX4_AUTO_LOITER], GROUND) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ap.command(0.0, SET_MODE, [CUSTOM, 9, 9], GROUND) == mavlink.MAV_RESULT_UNSUPPORTED
+    assert ap.command(0.0, 12345, [0] * 7, GROUND) == mavlink.MAV_RESULT_UNSUPPORTED
+
+
+def test_engaged_offboard_follows_the_setpoints():
+    ap = engaged()
+    out = ap.update(1.0, GROUND, True)
+    assert out.kind == "rates" and out.setpoint.thrust == 0.5
+    assert ap.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    ap.on_setpoint(Setpoint(1.01, None, q, 0.4))
+    assert ap.update(1.02, GROUND, True).kind == "attitude"
+
+
+def test_arming_in_offboard_without_a_stream_is_denied():
+    ap = Autopilot()
+    stream(ap, 0.0, 1.0)
+    ap.command(1.0, SET_MODE, [CUSTOM, PX4_MAIN_OFFBOARD, 0], GROUND)
+    assert ap.command(5.0, ARM, [1, 0], GROUND) == mavlink.MAV_RESULT_DENIED  # the stream stopped at 1 s
+    assert not ap.armed
+
+
+def test_offboard_loss_holds_then_lands_then_disarms():
+    p = Params()
+    ap = engaged()
+    t = 1.0 + p.offboard_loss_timeout_s + 0.01
+    out = ap.update(t, AIR, False)
+    assert ap.mode is Mode.HOLD and ap.failsafe == "offboard" and out.kind == "position"
+    assert np.allclose(out.target, AIR) and out.climb_rate == 0.0
+    assert any("Failsafe" in m for m in texts(ap))
+    out = ap.update(t + p.failsafe_hold_s, AIR, False)
+    assert ap.mode is Mode.LAND and out.climb_rate == -p.land_speed_m_s
+    assert ap.landed_state() == mavlink.MAV_LANDED_STATE_LANDING
+    t_ground = t + p.failsafe_hold_s + 20.0
+    ap.update(t_ground, GROUND, True)
+    assert ap.armed  # landed, but not long enough
+    assert ap.update(t_ground + p.disarm_after_land_s, GROUND, True).kind == "idle"
+    assert not ap.armed and "Landing detected, disarmed" in texts(ap)
+
+
+def test_disarming_in_flight_needs_the_force_magic():
+    ap = engaged()
+    ap.update(1.0, AIR, False)
+    assert ap.command(1.0, ARM, [0, 0], AIR) == mavlink.MAV_RESULT_DENIED
+    assert ap.command(1.0, ARM, [0, FORCE_DISARM_MAGIC], AIR) == mavlink.MAV_RESULT_ACCEPTED
+    assert not ap.armed
+
+
+def test_takeoff_climbs_to_its_altitude_then_holds():
+    p = Params()
+    ap = Autopilot()
+    assert ap.command(0.0, mavlink.MAV_CMD_NAV_TAKEOFF, [0] * 7, GROUND) == mavlink.MAV_RESULT_DENIED
+    ap.command(0.0, ARM, [1, 0], GROUND)
+    assert ap.command(0.0, mavlink.MAV_CMD_NAV_TAKEOFF, [0] * 7, GROUND) == mavlink.MAV_RESULT_ACCEPTED
+    out = ap.update(0.1, GROUND, True)
+    assert out.kind == "position" and out.target[2] == -p.takeoff_alt_m and out.climb_rate == p.takeoff_speed_m_s
+    assert ap.landed_state() == mavlink.MAV_LANDED_STATE_ON_GROUND
+    ap.update(5.0, np.array([0.0, 0.0, -p.takeoff_alt_m]), False)
+    assert ap.mode is Mode.HOLD
+
+
+def test_hold_on_the_ground_keeps_the_rotors_idle():
+    ap = Autopilot()
+    ap.command(0.0, ARM, [1, 0], GROUND)
+    assert ap.armed and ap.update(0.1, GROUND, True).kind == "idle"
+
+
+@pytest.mark.parametrize("mode", list(Mode))
+def test_px4_custom_modes_round_trip(mode):
+    main, sub = (mode.custom_mode >> 16) & 0xFF, (mode.custom_mode >> 24) & 0xFF
+    assert Mode.from_px4(main, sub) is mode
