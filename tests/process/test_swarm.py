@@ -379,15 +379,17 @@ def test_link_blackout_triggers_the_failsafe_and_the_policy_decides(tmp_path, po
     path = _faulted(tmp_path, policy, 30.0, [{"type": "link_blackout", "start_s": 10.0, "end_s": 11.5}],
                     companion={"reengage": policy})
     r = quadswarm("run", path, "--out", tmp_path / "out", "--port-base", free_port_base())
-    log = (tmp_path / "out" / "companion_Q1.log").read_text()
     assert "Failsafe: offboard signal lost" in r.stderr
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    events = s["links"]["Q1"]["companion"]["events"]  # the companion's phase transitions
+    left = [e for e in events if e["from"] == "engaged" and e["reason"].startswith("autopilot left offboard")]
     if policy == "never":
         assert r.returncode == 1 and "companion Q1 exited with code 1" in r.stderr
-        assert "not re-engaging" in log
+        assert len(left) == 1 and left[0]["to"] == "done"
     else:
         assert r.returncode == 0, r.stderr[-2000:]
-        assert "re-engaging after 1 s" in log and log.count("armed; engaging") == 2
-        s = json.loads((tmp_path / "out" / "summary.json").read_text())
+        assert len(left) == 1 and left[0]["to"] == "stream"
+        assert [e["to"] for e in events].count("engaged") == 2
         assert s["links"]["Q1"]["sitl"]["tx_lost_fault"] > 100  # 1.5 s of telemetry lost
         assert s["obstacles"]["O1"]["min_distance_m"] >= 9.3
 
