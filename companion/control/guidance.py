@@ -74,19 +74,19 @@ class Guidance:
 
 def controller_model(mission) -> ControllerModel:
     """The controller's model from the mission: airframe and gains, one place."""
-    af, c = mission.airframe, mission.spec.controller
+    af, c = mission.airframe, mission.flight.controller
     return ControllerModel(mass=af.mass, inertia=af.inertia, damping=af.damping,
                            delta=c.delta_m, kp=c.kp, kd=np.array(c.kd, float),
                            swing_damping=c.swing_damping_per_s)
 
 
 def yaw_gains(mission) -> YawGains:
-    y = mission.spec.controller.yaw
+    y = mission.flight.controller.yaw
     return YawGains(heading=np.radians(y.heading_deg), kp=y.kp_per_s2, kd=y.kd_per_s)
 
 
 def nsb_params(mission) -> NsbParams | None:
-    n = mission.spec.nsb
+    n = mission.flight.nsb
     if n is None:
         return None
     return NsbParams(d=n.d_m, lambda1=n.lambda1, lambda2=np.array(n.lambda2, float),
@@ -95,7 +95,7 @@ def nsb_params(mission) -> NsbParams | None:
 
 
 def make_guidance(mission, vehicles) -> Guidance:
-    n = mission.spec.nsb
+    n = mission.flight.nsb
     if n is None:
         return Guidance(vehicles, None)
     params = nsb_params(mission)

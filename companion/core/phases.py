@@ -62,9 +62,9 @@ class PhaseConfig:
 
     @classmethod
     def from_mission(cls, mission, profile, may_set_thrust_option: bool = False) -> "PhaseConfig":
-        spec = mission.spec
-        return cls(spec.simulation.duration_s, spec.end_action, spec.companion.reengage,
-                   spec.companion.rejoin_after_s, profile.thrust_param, profile.thrust_bit,
+        f = mission.flight
+        return cls(f.duration_s, f.end_action, f.companion.reengage,
+                   f.companion.rejoin_after_s, profile.thrust_param, profile.thrust_bit,
                    may_set_thrust_option)
 
 
