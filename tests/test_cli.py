@@ -31,6 +31,7 @@ def short_mission(tmp_path, **success):
     return path
 
 
+@pytest.mark.process
 def test_validate_exit_codes():
     ok = quadswarm("validate", MISSIONS / "paper_circle.yaml")
     assert ok.returncode == 0 and "ok" in ok.stdout
@@ -39,6 +40,7 @@ def test_validate_exit_codes():
     assert bad.stderr.count("\n") == 1 and "Traceback" not in bad.stderr
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_run_writes_summary_series_and_resolved_mission(tmp_path):
     out = tmp_path / "out"
@@ -57,6 +59,7 @@ def test_run_writes_summary_series_and_resolved_mission(tmp_path):
     assert resolved["nsb"]["reference_filter_tau_s"] == 0.1  # defaults filled in
 
 
+@pytest.mark.process
 @pytest.mark.slow
 def test_failed_criteria_exit_1_and_existing_dir_is_refused(tmp_path):
     out = tmp_path / "out"
@@ -71,6 +74,7 @@ def test_failed_criteria_exit_1_and_existing_dir_is_refused(tmp_path):
                      "--overwrite").returncode == 0
 
 
+@pytest.mark.process
 def test_bad_mission_exits_2_without_traceback(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nframe: up\n")
@@ -82,6 +86,7 @@ def test_bad_mission_exits_2_without_traceback(tmp_path):
 from sitl.testing.pytest_plugin import _wait_for  # noqa: E402
 
 
+@pytest.mark.process
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
@@ -108,6 +113,7 @@ def test_interrupt_keeps_logs_and_writes_partial_summary(tmp_path, sig):
     assert len(rows) > 100 and all(len(r.split(",")) == len(COLUMNS) for r in rows)
 
 
+@pytest.mark.process
 def test_process_faults_are_refused_in_process(tmp_path):
     d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
     d["faults"] = [{"type": "wind", "force_n": [0.1, 0, 0]}, {"type": "zenoh_partition", "vehicles": ["Q2"]}]
@@ -116,3 +122,41 @@ def test_process_faults_are_refused_in_process(tmp_path):
     r = quadswarm("run", path, "--transport", "inproc", "--out", tmp_path / "out")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     assert "faults[1].type: 'zenoh_partition' needs --transport mavlink" in r.stderr
+
+
+@pytest.mark.process
+def test_a_port_in_use_is_named_with_the_way_out(tmp_path):
+    """As with a PX4 SITL (or a second run) holding a companion's port: one line, exit 2."""
+    import socket
+    from sitl.ports import free_port_base
+    base = free_port_base()
+    squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    squatter.bind(("127.0.0.1", base))
+    try:
+        r = quadswarm("run", MISSIONS / "paper_circle.yaml", "--out", tmp_path / "o", "--port-base", base,
+                      "--quiet")
+    finally:
+        squatter.close()
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert f"port {base}" in r.stderr and "--port-base" in r.stderr
+
+
+def test_plot_without_matplotlib_names_the_extra(tmp_path, monkeypatch, capsys):
+    """The README's install (extra 'fast') has no matplotlib: one line saying what to install."""
+    import builtins
+
+    from sitl.cli import main
+    (tmp_path / "mission.yaml").write_text("name: x\n")
+    real_import = builtins.__import__
+
+    def no_matplotlib(name, *args, **kwargs):
+        if name.split(".")[0] == "matplotlib":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *args, **kwargs)
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    for mod in [m for m in sys.modules if m.split(".")[0] == "matplotlib" or m == "sitl.runner.plots"]:
+        monkeypatch.delitem(sys.modules, mod)
+    assert main(["plot", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install -e '.[plot]'" in err

@@ -42,6 +42,20 @@ def pytest_addoption(parser):
                          "instead of the bundled SITL, e.g. udpin:0.0.0.0:14540 or /dev/ttyACM0")
 
 
+PROCESS_FIXTURES = {"sitl", "companion", "swarm", "mavlink_link"}
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "process: opens sockets or starts processes")
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test using a fixture that opens sockets or starts processes is marked ``process``."""
+    for item in items:
+        if PROCESS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker("process")
+
+
 def _wait_for(condition, timeout_s: float, what: str = "the condition", poll=None):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:

@@ -10,6 +10,14 @@ from harness import free_port_base
 MISSIONS = Path(__file__).resolve().parents[2] / "mission_configs"
 
 
+def pytest_collection_modifyitems(config, items):
+    """Every test in this folder opens sockets or processes: marked ``process``."""
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if here in Path(str(item.fspath)).resolve().parents:
+            item.add_marker(pytest.mark.process)
+
+
 @pytest.fixture
 def port_base():
     return free_port_base()

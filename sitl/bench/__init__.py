@@ -1,0 +1,68 @@
+"""``quadswarm bench``: speed and memory, measured in one run on this machine.
+
+(a) one vehicle's physics step (rate loop + mixer + RK4) against RotorPy 3.0
+    ``Multirotor.step`` with ``cmd_ctbr`` at the same dt, both errors against a
+    fine-step reference of the same manoeuvre (optional extra ``bench``);
+(b) batched physics, vehicle-steps/s for 1..1000 vehicles, per back end;
+(c) the full stack in lockstep (SITL + one companion process per vehicle,
+    MAVLink + Zenoh): real-time factor for 1, 4 and 16 vehicles (swarms also
+    with peers shared at 25 Hz), and the Zenoh lockstep exchange alone (the
+    companions' publish-and-wait with nothing else), which bounds it;
+(d) real time: how many vehicles hold 100 Hz control over 500 Hz physics,
+    with p50/p99 control-period jitter and latencies;
+(e) peak RSS per companion process and SITL memory per vehicle.
+
+Figures are printed and written as JSON; nothing here asserts a speed.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+import os
+import tempfile
+from pathlib import Path
+
+from sitl.bench.memory import memory as _memory
+from sitl.bench.physics import bench_batched, bench_single
+from sitl.bench.report import table
+from sitl.bench.stack import bench_full_stack, bench_realtime
+from sitl.vehicle import kernels
+
+__all__ = ["run_bench", "table"]
+
+log = logging.getLogger(__name__)
+
+
+def run_bench(quick: bool = False, parts: str = "abcde", out_path: Path | None = None) -> dict:
+    from companion.mission import load_airframe
+    airframe = load_airframe("hummingbird")
+    result = {"date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+              "quick": quick, "cpus": os.cpu_count(),
+              "compiled_backend": kernels.rate_mode_tick_compiled is not None}
+
+    def save():  # after every part: an interrupted or failed bench keeps what it measured
+        if out_path is not None:
+            out_path.parent.mkdir(parents=True, exist_ok=True)
+            tmp_path = out_path.with_suffix(out_path.suffix + ".tmp")
+            tmp_path.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+            os.replace(tmp_path, out_path)
+
+    steps = [("a", "a_single", "(a) one vehicle against RotorPy", lambda tmp: bench_single(airframe, quick)),
+             ("b", "b_batched", "(b) batched physics", lambda tmp: bench_batched(airframe, quick)),
+             ("c", "c_full_stack", "(c) full stack in lockstep", lambda tmp: bench_full_stack(quick, tmp)),
+             ("d", "d_realtime", "(d) real time", lambda tmp: bench_realtime(quick, tmp)),
+             ("e", "e_memory", "(e) memory", lambda tmp: _memory(result, tmp))]
+    try:
+        with tempfile.TemporaryDirectory(prefix="quadswarm-bench-") as tmpdir:
+            for letter, key, title, fn in steps:
+                if letter in parts:
+                    log.info("%s ...", title)
+                    result[key] = fn(Path(tmpdir))
+                    save()
+    except KeyboardInterrupt:
+        result["interrupted"] = True
+        save()
+        raise
+    return result

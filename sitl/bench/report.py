@@ -1,0 +1,57 @@
+"""The bench's figures as a table, with the targets beside them."""
+
+from __future__ import annotations
+
+
+def table(result: dict):
+    """The figures as a rich Table, with the targets beside them."""
+    from rich.table import Table
+    t = Table(title=f"quadswarm bench ({'quick' if result['quick'] else 'full'}), {result['date_utc']}, "
+                    f"{result['cpus']} CPUs")
+    t.add_column("figure")
+    t.add_column("measured", justify="right")
+    t.add_column("target", justify="right")
+
+    def f(v, fmt="{:,.0f}"):
+        return "-" if v is None else fmt.format(v)
+
+    a = result.get("a_single")
+    if a:
+        for name in ("compiled", "numpy", "rotorpy"):
+            if a.get(name):
+                t.add_row(f"(a) {name}: steps/s, max position error vs fine step",
+                          f"{f(a[name]['steps_per_s'])}, {a[name]['max_position_error_m']:.1e} m", "")
+        if "speedup_vs_rotorpy" in a:
+            t.add_row("(a) speed-up over RotorPy", f(a["speedup_vs_rotorpy"], "{:.1f}x"), ">= 20x")
+    b = result.get("b_batched")
+    if b:
+        for row in b["rows"]:
+            t.add_row(f"(b) {row['vehicles']} vehicles: vehicle-steps/s compiled / numpy",
+                      f"{f(row['compiled'])} / {f(row['numpy'])}",
+                      ">= 1,000,000" if row["vehicles"] == 1000 else "")
+    c = result.get("c_full_stack")
+    if c:
+        targets = {1: ">= 20x (issue 3)", 4: ">= 20x", 16: ">= 5x"}
+        for row in c["rows"]:
+            share = row.get("share_rate_hz")
+            t.add_row(f"(c) lockstep, {row['vehicles']} vehicle(s)"
+                      f"{f', peers at {share:g} Hz' if share else ''}: real-time factor",
+                      f(row["real_time_factor"], "{:.1f}x"), "" if share else targets.get(row["vehicles"], ""))
+        for row in c.get("zenoh_exchange_only", []):
+            t.add_row(f"(c) Zenoh exchange alone, {row['vehicles']} processes: rounds/s (ceiling)",
+                      f"{f(row['rounds_per_s'])} ({f(row['ceiling_real_time_factor'], '{:.1f}x')})", "")
+    d = result.get("d_realtime")
+    if d:
+        for row in d["rows"]:
+            t.add_row(f"(d) real time, {row['vehicles']}: jitter p50/p99, state->setpoint p99, answered",
+                      f"{f(row['jitter_p50_ms'], '{:.2f}')}/{f(row['jitter_p99_ms'], '{:.2f}')} ms, "
+                      f"{f(row['state_to_setpoint_p99_ms'], '{:.2f}')} ms, {row['answered_fraction']:.1%}",
+                      "p99 <= 2 ms")
+        t.add_row("(d) largest count holding 100 Hz", str(d["largest_count_holding_100hz"]), ">= 32")
+    e = result.get("e_memory")
+    if e:
+        t.add_row("(e) companion peak RSS, max", f(e["companion_peak_rss_mb_max"], "{:.1f} MB"), "<= 60 MB")
+        t.add_row("(e) companion PSS / USS at exit, median",
+                  f"{f(e['companion_pss_mb_median'], '{:.1f}')} / {f(e['companion_uss_mb_median'], '{:.1f}')} MB", "")
+        t.add_row("(e) SITL per vehicle (heap)", f(e["sitl_kb_per_vehicle"], "{:.1f} kB"), "")
+    return t

@@ -1,0 +1,148 @@
+"""Bench parts (c) and (d): the full stack (SITL + companion processes, MAVLink + Zenoh)
+in lockstep, and in real time with control-period jitter and latencies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from companion.mission import load_mission, parse_mission
+from sitl.bench.exchange import bench_exchange_ceiling
+
+MISSIONS = Path(__file__).resolve().parents[2] / "mission_configs"
+
+
+def _mission_file(spec: dict, tmp: Path, name: str) -> Path:
+    path = tmp / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(spec, sort_keys=False), encoding="utf-8")
+    return path
+
+
+def _resolved(path: Path, duration_s: float) -> dict:
+    spec = load_mission(path).spec.model_dump(mode="json")
+    spec["simulation"]["duration_s"] = duration_s
+    return spec
+
+
+def _grid_spec(n: int, duration_s: float) -> dict:
+    """n vehicles 20 m apart climbing 5 m, with NSB on (every peer state is exchanged)."""
+    base = load_mission(MISSIONS / "paper_reconfiguration.yaml").spec.model_dump(mode="json")
+    side = int(np.ceil(np.sqrt(n)))
+    base["name"] = f"realtime_{n}"
+    base["swarm"] = f"bench{n}"
+    base["vehicles"] = [{"id": f"V{i + 1}", "start": [20.0 * (i % side), 20.0 * (i // side), 0.0],
+                         "goal": [20.0 * (i % side), 20.0 * (i // side), 5.0]} for i in range(n)]
+    base["simulation"]["duration_s"] = duration_s
+    base["success"] = {"goal_tolerance_m": None}
+    return base
+
+
+def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
+    from sitl.runner.mavlink_run import run_mavlink
+    from sitl.mavlink.timing import TickTiming
+    from sitl.ports import free_port_base
+
+    path = _mission_file(spec, tmp, spec["name"])
+    mission = parse_mission(spec, str(path), base_dir=tmp)
+    run_dir = tmp / f"run_{spec['name']}_{'lock' if lockstep else 'rt'}"
+    run_dir.mkdir()
+    holder = {}
+
+    def attach(server):
+        holder["server"] = server
+        if timing:
+            server.timing = TickTiming(len(mission.vehicles))
+
+    result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=1.0,
+                                port_base=free_port_base(len(mission.vehicles)),
+                                report_dir=run_dir, on_server=attach)
+    if result.interrupted:  # Ctrl-C reached the run: stop the bench too
+        raise KeyboardInterrupt
+    mem = [{k: c["companion"][k] for k in ("peak_rss_mb", "pss_mb", "uss_mb") if k in c["companion"]}
+           | {"vehicles": len(mission.vehicles)} for c in links.values() if "companion" in c]
+    return mission, result, holder["server"], mem
+
+
+def bench_full_stack(quick: bool, tmp: Path) -> dict:
+    cases = [("paper_circle.yaml", 1), ("paper_reconfiguration.yaml", 4)]
+    if not quick:
+        cases.append(("swarm16_crossing.yaml", 16))
+    duration = 3.0 if quick else 20.0
+    rows, rss = [], []
+    # every case at every-step sharing (the default), the swarms also at 25 Hz
+    runs = [(name, n, None) for name, n in cases] + [(name, n, 25.0) for name, n in cases if n > 1]
+    for name, n, share in runs:
+        spec = _resolved(MISSIONS / name, duration)
+        spec["zenoh"]["share_rate_hz"] = share
+        if share:
+            spec["name"] = f"{spec['name']}_share{share:g}"
+        mission, result, server, peaks = _run_stack(spec, tmp, lockstep=True)
+        rss += peaks
+        timeouts = sum(ep.counters.lockstep_timeouts for ep in server.endpoints)
+        rows.append({"mission": name, "vehicles": n, "share_rate_hz": share,
+                     "sim_time_s": result.sim_time_s, "wall_time_s": result.wall_time_s,
+                     "real_time_factor": result.sim_time_s / result.wall_time_s,
+                     "lockstep_timeouts": timeouts, "stopped_by": result.stopped_by})
+    ceiling = bench_exchange_ceiling([n for _, n in cases if n > 1], 300 if quick else 1500)
+    return {"first_seconds_of_each_mission": duration, "rows": rows,
+            "zenoh_exchange_only": ceiling, "companion_memory": rss}
+
+
+def _timing_figures(server, dt: float) -> dict:
+    t0_ms = int(round(server.mission_t0 * 1000)) if server.mission_t0 is not None else 0
+    tim = server.timing
+    # the window: mission start to 0.5 s before its end (a companion whose clock started a
+    # few ticks early has switched to hold by then; its unanswered last ticks are not a miss)
+    t1_ms = max(tim.tick_wall) - 500 if tim.tick_wall else 0
+    ticks = sorted(w for ms, w in tim.tick_wall.items() if t0_ms <= ms <= t1_ms)
+    walls = np.array(ticks)
+    jit, lat, act, answered, late = [], [], [], 0, 0
+    for i in range(len(tim.latency)):
+        stamps = np.array(tim.stamps[i], int)
+        keep = (stamps >= t0_ms) & (stamps <= t1_ms)  # answers to the window's ticks
+        arr = np.array(tim.arrivals[i])[keep]
+        li = np.array(tim.latency[i])[keep]
+        answered += len(set(stamps[keep].tolist()))
+        late += int(np.sum(li > dt))  # arrived after the next tick had begun
+        lat += list(li)
+        if arr.size > 1:
+            jit += list(np.abs(np.diff(arr) - dt))
+        nxt = np.searchsorted(walls, arr)  # the next tick's physics applies the setpoint
+        ok = nxt < walls.size
+        act += list(walls[nxt[ok]] - arr[ok])
+    expected = max(1, walls.size * len(tim.latency))
+
+    def pct(v, q):
+        return float(np.percentile(v, q) * 1e3) if len(v) else None
+
+    tick_jit = np.abs(np.diff(walls) - dt) if walls.size > 1 else np.array([])
+    return {"jitter_p50_ms": pct(jit, 50), "jitter_p99_ms": pct(jit, 99),
+            "state_to_setpoint_p50_ms": pct(lat, 50), "state_to_setpoint_p99_ms": pct(lat, 99),
+            "setpoint_to_actuation_p50_ms": pct(act, 50), "setpoint_to_actuation_p99_ms": pct(act, 99),
+            "sitl_tick_jitter_p99_ms": pct(tick_jit, 99),
+            "answered_fraction": answered / expected, "late_answers": late}
+
+
+def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
+    counts = counts or ((1, 2) if quick else (1, 2, 4, 8, 16, 24, 32))
+    duration = 3.0 if quick else 10.0
+    rows, rss, best = [], [], 0
+    for n in counts:
+        spec = _grid_spec(n, duration)
+        mission, result, server, peaks = _run_stack(spec, tmp, lockstep=False, timing=True)
+        rss += peaks
+        fig = _timing_figures(server, 1.0 / mission.spec.simulation.control_rate_hz)
+        fig["vehicles"] = n
+        fig["stopped_by"] = result.stopped_by  # e.g. a companion whose autopilot failed safe
+        fig["holds_100hz"] = bool(fig["jitter_p99_ms"] is not None and fig["jitter_p99_ms"] <= 2.0
+                                  and fig["answered_fraction"] >= 0.99 and result.stopped_by is None)
+        if fig["holds_100hz"]:
+            best = max(best, n)
+        rows.append(fig)
+        if not fig["holds_100hz"] and n >= 8:
+            break  # larger swarms only do worse
+    return {"criterion": "p99 control-period jitter <= 2 ms and >= 99% of ticks answered",
+            "seconds_each": duration, "rows": rows, "largest_count_holding_100hz": best,
+            "companion_memory": rss}

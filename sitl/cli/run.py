@@ -1,0 +1,162 @@
+"""``quadswarm run``: fly a mission (MAVLink processes or in-process) and write its outputs."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+from pathlib import Path
+
+from sitl.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_PASSED, bad, sigterm_as_interrupt, utc_stamp
+from sitl.ports import PortInUseError
+
+
+def add_parser(sub) -> None:
+    run = sub.add_parser(
+        "run", help="run a mission and write summary.json, time series and the resolved mission",
+        description="Run MISSION and write DIR/summary.json, DIR/<vehicle>.csv (see "
+                    "sitl/runner/series.py for the columns) and DIR/mission.yaml (the mission as run, "
+                    "every default filled in).",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    run.add_argument("mission", type=Path, help="mission YAML file (see mission_configs/)")
+    run.add_argument("--transport", choices=["mavlink", "inproc"], default="mavlink",
+                     help="mavlink: the SITL autopilots here, one companion process per vehicle over "
+                          "MAVLink/UDP on loopback; inproc: dynamics and control coupled in one "
+                          "process, torque level (the golden reference); default: %(default)s")
+    clock = run.add_mutually_exclusive_group()
+    clock.add_argument("--lockstep", dest="lockstep", action="store_true", default=True,
+                       help="mavlink: physics waits for every companion's answer (default): "
+                            "as fast as the machine allows, repeatable")
+    clock.add_argument("--speed", type=float, default=None, metavar="N",
+                       help="mavlink: free-running clock at N times real time instead of lockstep")
+    run.add_argument("--port-base", type=int, default=None, metavar="PORT",
+                     help="mavlink: companions listen on PORT+i, the SITL sends from PORT+L+i with "
+                          "L = max(40, vehicles), Zenoh peers listen on PORT+20+i (TCP) (default: "
+                          "the mission's sitl and zenoh sections: 14540 / 14580 / 7450)")
+    run.add_argument("--out", type=Path, default=None, metavar="DIR",
+                     help="output directory; default: a new runs/<mission>-<UTC time>/. "
+                          "An existing non-empty DIR is refused unless --overwrite")
+    run.add_argument("--overwrite", action="store_true", help="allow writing into an existing non-empty DIR")
+    run.add_argument("--plot", action="store_true", help="also write the figures (see quadswarm plot)")
+    out = run.add_mutually_exclusive_group()
+    out.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    out.add_argument("--json", action="store_true", help="print only summary.json to stdout")
+
+
+def _prepare_out(args, name: str) -> Path:
+    out = args.out
+    if out is None:
+        out = Path("runs") / f"{name}-{utc_stamp()}"
+    if out.exists() and not out.is_dir():
+        raise SystemExit(bad(f"{out}: --out: exists and is not a directory"))
+    if out.is_dir() and any(out.iterdir()) and not args.overwrite:
+        raise SystemExit(bad(f"{out}: --out: directory exists and is not empty; "
+                              f"choose another or pass --overwrite"))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SystemExit(bad(f"{out}: --out: cannot create: {exc.strerror}"))
+    return out
+
+
+def write_json_atomic(path: Path, data) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def main(args) -> int:
+    import yaml
+
+    from companion.mission import MissionError, load_mission
+
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        return bad(str(exc))
+    if args.transport == "inproc":  # these need a link and companion processes
+        from companion.mission.schema import PROCESS_FAULT_TYPES
+        for i, f in enumerate(mission.spec.faults):
+            if f.type in PROCESS_FAULT_TYPES:
+                return bad(f"{args.mission}: faults[{i}].type: {f.type!r} needs --transport mavlink "
+                            f"(there is no link or companion process in-process)")
+    out = _prepare_out(args, mission.spec.name)
+    (out / "mission.yaml").write_text(
+        f"# {args.mission} as run, every default filled in\n"
+        + yaml.safe_dump(mission.spec.model_dump(mode="json"), sort_keys=False), encoding="utf-8")
+
+    from sitl.runner.series import SeriesRecorder
+    from sitl.runner.summary import summarize
+
+    recorder = SeriesRecorder(out, mission.vehicle_ids, mission.obstacles)
+    quiet = args.quiet or args.json
+    if not quiet:
+        print(f"running {mission.spec.name} ({len(mission.vehicles)} vehicle(s), "
+              f"{mission.spec.simulation.duration_s:g} s, transport {args.transport}) -> {out}",
+              file=sys.stderr)
+        if args.transport == "mavlink":
+            from sitl.vehicle import kernels
+            if kernels.rate_mode_tick_compiled is None:
+                print("physics: the numpy path (numba is not installed; pip install -e '.[fast]' "
+                      "for the compiled kernel, several times faster)", file=sys.stderr)
+    extra = {}
+    from sitl.runner.progress import RunProgress
+    progress = RunProgress(mission, enabled=not quiet)
+    with sigterm_as_interrupt(), contextlib.closing(progress):
+        if args.transport == "inproc":
+            from sitl.runner.inproc import run_inproc
+            result = run_inproc(mission, recorder, progress)
+        else:
+            from sitl.runner.mavlink_run import RunError, run_mavlink
+            lockstep = args.speed is None
+            try:
+                result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
+                                               lockstep=lockstep, speed=args.speed or 1.0,
+                                               port_base=args.port_base, report_dir=out,
+                                               progress=progress)
+            except (RunError, OSError) as exc:  # a port taken is bad input (exit 2), named in one line
+                print(f"quadswarm run: {exc}", file=sys.stderr)
+                write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
+                                                         "transport": args.transport, "failures": [str(exc)]})
+                return EXIT_BAD_INPUT if isinstance(exc, PortInUseError) else EXIT_FAILED
+            from sitl.vehicle import kernels
+            extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
+                     "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
+    if result.stopped_by is not None:
+        print(f"quadswarm run: {result.stopped_by}; the summary covers the flight until then",
+              file=sys.stderr)
+    summary = summarize(mission, result.series, args.transport, result.wall_time_s, result.interrupted,
+                        extra, result.stopped_by)
+    write_json_atomic(out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet:
+        _print_summary(summary, out)
+    if args.plot:
+        from sitl.cli.tools import plot
+        plot(out, None, quiet)
+    return EXIT_PASSED if summary["passed"] else EXIT_FAILED
+
+
+def _print_summary(s: dict, out: Path) -> None:
+    w = sys.stderr
+    print(f"{s['mission']}: {'PASSED' if s['passed'] else 'FAILED'}  sim {s['sim_time_s']:.1f} s in "
+          f"{s['wall_time_s']:.2f} s wall ({s['real_time_factor']:.1f}x real time)", file=w)
+    for vid, v in s["vehicles"].items():
+        ttg = "-" if v["time_to_goal_s"] is None else f"{v['time_to_goal_s']:.1f} s"
+        print(f"  {vid}: final error {v['final_error_m']:.3f} m, goal at {ttg}, max tilt "
+              f"{v['max_tilt_deg']:.1f} deg, thrust {v['min_thrust_n']:.2f}..{v['max_thrust_n']:.2f} N", file=w)
+    if s["pairs"]:
+        ranked = sorted(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"])
+        for name, p in ranked[:2]:
+            print(f"  pair {name}: min distance {p['min_distance_m']:.2f} m "
+                  f"(started {p['initial_distance_m']:.2f} m)", file=w)
+    for oid, o in s["obstacles"].items():
+        print(f"  obstacle {oid}: min distance {o['min_distance_m']:.2f} m", file=w)
+    for f in s["failures"]:
+        print(f"  FAIL {f}", file=w)
+    print(f"  wrote {out}/summary.json", file=w)
+
+
