@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from companion.frames import enu_to_ned, quat_to_rotation, rotation_to_quat, skew
+from sitl.vehicle.state import P, Q, V
 
 
 class FaultSchedule:
@@ -64,13 +65,13 @@ class FaultSchedule:
         x = x.copy()
         for f, rows, _ in noise:
             k = len(rows)
-            x[rows, 0:3] += self.rng.normal(0.0, f.position_std_m, (k, 3))
-            x[rows, 3:6] += self.rng.normal(0.0, f.velocity_std_m_s, (k, 3))
+            x[rows, P] += self.rng.normal(0.0, f.position_std_m, (k, 3))
+            x[rows, V] += self.rng.normal(0.0, f.velocity_std_m_s, (k, 3))
             if f.attitude_std_rad > 0:
                 for i, phi in zip(rows, self.rng.normal(0.0, f.attitude_std_rad, (k, 3))):
-                    R = quat_to_rotation(x[i, 6:10]) @ (np.eye(3) + skew(phi) + 0.5 * skew(phi) @ skew(phi))
+                    R = quat_to_rotation(x[i, Q]) @ (np.eye(3) + skew(phi) + 0.5 * skew(phi) @ skew(phi))
                     u, _, vt = np.linalg.svd(R)
-                    x[i, 6:10] = rotation_to_quat(u @ vt)
+                    x[i, Q] = rotation_to_quat(u @ vt)
         return x
 
     def link_down(self, t: float, i: int) -> bool:

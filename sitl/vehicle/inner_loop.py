@@ -16,6 +16,7 @@ from sitl.vehicle import kernels
 from sitl.vehicle.dynamics import QuadrotorDynamics
 from sitl.vehicle.mixer import Mixer
 from sitl.vehicle.rate_loop import RateLoop, RateLoopGains
+from sitl.vehicle.state import QW, STATE_SIZE, W
 
 BACKENDS = ("auto", "numpy", "compiled", "python")
 
@@ -48,8 +49,8 @@ class InnerLoop:
     def _warm_up(self) -> None:
         """Compile (or load from numba's cache) now, before any endpoint is served:
         the first compilation takes seconds, longer than a companion waits for a heartbeat."""
-        x = np.zeros((1, 17))
-        x[0, 6] = 1.0
+        x = np.zeros((1, STATE_SIZE))
+        x[0, QW] = 1.0
         self._run_kernel(kernels.rate_mode_tick_compiled, x, np.zeros((1, 3)), np.zeros(1), np.ones(1, bool),
                          np.zeros((1, 4)), np.zeros(1, bool), np.zeros((1, 3)), np.ones((1, 4)),
                          np.zeros((1, 3)), np.zeros((1, 3)), 1, np.zeros((1, 4)))
@@ -93,7 +94,7 @@ class InnerLoop:
         rotors = None
         for _ in range(self.substeps):
             if any_rates:
-                tau = self.rate_loop.torque(rate_sp, x[:, 10:13], self.dt, None if all_rates else active)
+                tau = self.rate_loop.torque(rate_sp, x[:, W], self.dt, None if all_rates else active)
                 if all_rates:  # the common case: no fancy indexing in the physics loop
                     wrench = np.column_stack([thrust, tau])
                 else:

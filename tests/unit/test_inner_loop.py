@@ -3,20 +3,22 @@
 import numpy as np
 import pytest
 
+from companion.frames import GRAVITY
 from sitl.vehicle import kernels
 from sitl.vehicle.dynamics import initial_state
 from sitl.vehicle.inner_loop import InnerLoop
 from sitl.vehicle.rate_loop import RateLoopGains
+from sitl.vehicle.state import V, W, Z
 
 BACKENDS = ["python"] + (["compiled"] if kernels.rate_mode_tick_compiled is not None else [])
 
 
 def _scenario(airframe, n, rng):
     x = initial_state(rng.uniform(-5, 5, (n, 3)) - [0, 0, 5], rng.uniform(-3, 3, n))
-    x[:, 3:6] = rng.normal(0, 2, (n, 3))
-    x[:, 10:13] = rng.normal(0, 1, (n, 3))
-    x[0, 2], x[0, 5] = -0.001, 3.0  # about to touch the ground
-    hover = airframe.mass * 9.81
+    x[:, V] = rng.normal(0, 2, (n, 3))
+    x[:, W] = rng.normal(0, 1, (n, 3))
+    x[0, Z], x[0, V.start + 2] = -0.001, 3.0  # about to touch the ground
+    hover = airframe.mass * GRAVITY
     rate_sp = rng.normal(0, 2, (n, 3))
     rate_sp[1] = [30.0, -30.0, 40.0]  # saturates the mixer: yaw is given up first
     thrust = rng.uniform(0.3, 1.6, n) * hover
