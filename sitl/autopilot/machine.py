@@ -2,8 +2,9 @@
 the offboard watchdog and its failsafe, as an explicit state machine.
 
 Pure: time (autopilot seconds) comes in, decisions and messages go out; no
-I/O. MAVLink enums are pymavlink's. It behaves like PX4 (main/sub custom modes, OFFBOARD rules, offboard
-loss -> hold -> land), with the differences listed in the README.
+I/O. MAVLink enums are pymavlink's (PX4's custom modes are not in common.xml).
+It behaves like PX4 (main/sub custom modes, OFFBOARD rules, offboard loss ->
+hold -> land), with the differences listed in the README.
 """
 
 from __future__ import annotations

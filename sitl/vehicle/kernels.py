@@ -5,7 +5,9 @@ The numpy modules (:mod:`sitl.vehicle.rate_loop`, :mod:`sitl.vehicle.mixer`,
 as scalar loops over vehicles, which numba (optional extra ``fast``) compiles;
 numpy's per-call cost then disappears for small batches. Without numba the
 functions still run as plain Python (slowly), which the tests use to hold
-them to the reference when numba is absent.
+them to the reference when numba is absent. State rows are laid out as
+:mod:`sitl.vehicle.state` (written out as column numbers here: p 0-2, v 3-5,
+q 6-9, omega 10-12, rotors 13-16); wrenches are [T, tau_x, tau_y, tau_z].
 """
 
 from __future__ import annotations
