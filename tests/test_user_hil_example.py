@@ -8,6 +8,8 @@ Against a real autopilot:      pytest tests/test_user_hil_example.py --autopilot
 
 import pytest
 
+from sitl.vehicle.state import V
+
 HOVER = {
     "name": "my_hover_test",
     "frame": "ned",
@@ -27,7 +29,7 @@ def test_my_companion_takes_off_to_three_metres(sitl, companion, wait_for):
     wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
     # the simulator's truth: the vehicle climbs to 3 m and stays upright
     wait_for(lambda: sim.server.x[0, 2] < -2.8, 30, "the climb to 3 m")
-    assert abs(sim.server.x[0, 3:6]).max() < 3.0
+    assert abs(sim.server.x[0, V]).max() < 3.0
     assert "engaging" in comp.log()
 
 

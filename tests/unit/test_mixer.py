@@ -1,5 +1,6 @@
 import numpy as np
 
+from companion.frames import GRAVITY
 from sitl.vehicle.mixer import Mixer
 
 
@@ -26,7 +27,7 @@ def test_matches_eq_3_for_the_plus_layout(airframe):
 
 def test_saturation_gives_up_yaw_first_and_stays_in_bounds(airframe):
     mixer = Mixer(airframe)
-    hover = airframe.mass * 9.81
+    hover = airframe.mass * GRAVITY
     wrench = np.array([[hover, 0.0, 0.0, 5.0]])  # an impossible yaw torque
     w = mixer.rotor_speeds(wrench)
     assert np.all((w >= 0) & (w <= airframe.rotor_speed_max))
