@@ -1,0 +1,82 @@
+"""Link faults in one place: the delay line (shared with the UDP proxy) and the SITL's faulty link."""
+
+from types import SimpleNamespace
+
+from sitl.mavlink.transport import LinkCounters
+from sitl.testing.link_faults import DelayLine, FaultyLink
+
+
+def test_delay_line_releases_in_time_order_first_in_first_out():
+    line = DelayLine()
+    for release, item in ((2.0, "c"), (1.0, "a"), (1.0, "b"), (3.0, "d")):
+        line.push(release, item)
+    assert line.next_release() == 1.0 and len(line) == 4
+    assert list(line.due(2.0)) == ["a", "b", "c"] and list(line.due(2.5)) == [] and len(line) == 1
+
+
+class Schedule:
+    def __init__(self, down=False, delay=0.0):
+        self.down, self._delay = down, delay
+
+    def link_down(self, t, i):
+        return self.down
+
+    def delay(self, t, i):
+        return self._delay
+
+
+class Gate:
+    def __init__(self):
+        self.excused, self.answers = [], []
+
+    def excuse(self, i):
+        self.excused.append(i)
+
+    def answered(self, i, stamp):
+        self.answers.append((i, stamp))
+
+
+class Transport:
+    def __init__(self, ep):
+        self.endpoints, self.sent, self.delivered = [ep], [], []
+
+    def transmit(self, ep, frame, stamp):
+        self.sent.append((frame, stamp))
+
+    def accept(self, ep, addr, msgs):
+        return list(msgs)
+
+    def deliver(self, ep, msg):
+        self.delivered.append(msg)
+
+
+def _setpoint(stamp):
+    return SimpleNamespace(get_type=lambda: "SET_ATTITUDE_TARGET", time_boot_ms=stamp)
+
+
+def _link(schedule, clock):
+    ep = SimpleNamespace(index=0, counters=LinkCounters())
+    gate = Gate()
+    return FaultyLink(schedule, 1, lambda: clock[0], lambda: clock[0], gate), Transport(ep), ep, gate
+
+
+def test_a_lost_frame_is_counted_and_excuses_the_lockstep_wait():
+    clock = [1.0]
+    link, tr, ep, gate = _link(Schedule(down=True), clock)
+    link.send(tr, ep, b"frame", 1000)
+    link.receive(tr, ep, None, [_setpoint(990)])
+    assert tr.sent == [] and tr.delivered == [] and gate.excused == [0, 0]
+    assert ep.counters.tx_lost_fault == 1 and ep.counters.rx_lost_fault == 1
+    assert not link.send_now_allowed(ep)
+
+
+def test_latency_holds_frames_and_a_late_setpoint_counts_as_answered_on_arrival():
+    clock = [1.0]
+    link, tr, ep, gate = _link(Schedule(delay=0.05), clock)
+    sp = _setpoint(990)
+    link.send(tr, ep, b"frame", 1000)
+    link.receive(tr, ep, None, [sp])
+    assert tr.sent == [] and tr.delivered == [] and gate.answers == [(0, 990)]
+    clock[0] = 1.06
+    link.release(tr)
+    assert tr.sent == [(b"frame", 1000)] and tr.delivered == [sp]
