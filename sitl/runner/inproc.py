@@ -18,7 +18,8 @@ from companion.core.step import ControlCore, Surroundings
 from companion.model import displaced_point, displaced_point_velocity
 from companion.peers.table import shares_state_at
 from companion.state import THRUST, TORQUE, VehicleState
-from sitl.vehicle.dynamics import P, Q, V, W, ROTOR, QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state, rotation_matrices
+from sitl.vehicle.state import P, Q, ROTOR, V, W
 from sitl.testing.faults import FaultSchedule
 from sitl.vehicle.mixer import Mixer
 from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
