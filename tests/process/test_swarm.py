@@ -161,7 +161,8 @@ def _two_vehicle_mission(tmp_path, swarm="t"):
 
 
 class Stack:
-    def __init__(self, mission_path, n, speed=2.0):
+    def __init__(self, mission_path, n, speed=2.0, log_dir=None):
+        log_dir = log_dir or mission_path.parent  # companion logs and reports
         from companion.mission import load_mission
         from sitl.mavlink.server import SitlServer
         self.base = free_port_base()
@@ -174,10 +175,10 @@ class Stack:
         self.thread.start()
         self.procs, self.logs = [], []
         for i, v in enumerate(self.mission.vehicles[:n]):
-            log = open(mission_path.parent / f"{v.id}.log", "w+")
+            log = open(log_dir / f"{v.id}.log", "w+")
             cmd = [sys.executable, "-m", "companion", "--mission", str(mission_path), "--vehicle", v.id,
                    "--mavlink", f"udpin:127.0.0.1:{self.base + i}",
-                   "--report", str(mission_path.parent / f"{v.id}.json"),
+                   "--report", str(log_dir / f"{v.id}.json"),
                    "--zenoh-listen", f"tcp/127.0.0.1:{self.base + 20 + i}"]
             if i:
                 cmd += ["--zenoh-connect", f"tcp/127.0.0.1:{self.base + 20}"]
@@ -208,7 +209,7 @@ class Stack:
 
 
 def test_killed_companion_triggers_the_offboard_failsafe(tmp_path):
-    stack = Stack(MISSIONS / "paper_circle.yaml", 1, speed=2.0)
+    stack = Stack(MISSIONS / "paper_circle.yaml", 1, speed=2.0, log_dir=tmp_path)
     try:
         wait_for(lambda: stack.engaged(0), 30, "the companion to engage")
         wait_for(lambda: stack.server.t > 8.0, 30, "a few seconds of flight")
