@@ -11,6 +11,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
+from companion.mission.flight import AirframeRef
 from companion.mission.types import FiniteFloat, NonNegFloat, PositiveFloat, Vec3, _Strict
 
 
@@ -34,9 +35,31 @@ class SimulationSpec(_Strict):
         return self
 
 
-class SitlSpec(_Strict):
+class EstimatorSpec(_Strict):
+    """The SITL's estimator error on the local position telemetry (LOCAL_POSITION_NED,
+    ODOMETRY, GLOBAL_POSITION_INT): a constant bias (NED, m; PX4 SIH's EKF sat 2 m
+    off in height at rest) plus Gaussian noise per sample (from simulation.seed)."""
+
+    position_bias_m: Vec3 = [0.0, 0.0, 0.0]
+    position_noise_std_m: NonNegFloat = 0.0
+
+
+class VehicleSitlSpec(_Strict):
+    """One vehicle's SITL autopilot, where it differs from the mission-wide ``sitl``
+    (None: the mission-wide value). The simulated airframe is one per mission."""
+
+    autopilot: Literal["px4", "ardupilot"] | None = None
+    # seconds after boot until the estimator is ready and arming is allowed
+    # (PX4 SIH: ~40 s; ArduCopter: its EKF origin, ~20-40 s); 0: at once
+    ready_after_s: NonNegFloat | None = None
+    estimator: EstimatorSpec | None = None
+
+
+class SitlSpec(VehicleSitlSpec):
     """The SITL autopilot endpoints, PX4-like: vehicle i sends from
-    local_port_base + i to offboard_port_base + i, where its companion listens."""
+    local_port_base + i to offboard_port_base + i, where its companion listens;
+    and, with ``gcs_link``, from gcs_port_base + i to gcs_remote_port (PX4 SITL:
+    18570 + i -> 14550), where a ground station listens."""
 
     bind_address: str = "127.0.0.1"
     offboard_port_base: Annotated[int, Field(ge=1024, le=65000)] = 14540
@@ -44,7 +67,20 @@ class SitlSpec(_Strict):
     home_lat_deg: Annotated[float, Field(ge=-90, le=90)] = 47.397742  # PX4 SITL's default home
     home_lon_deg: Annotated[float, Field(ge=-180, le=180)] = 8.545594
     home_alt_m: FiniteFloat = 488.0
-    offboard_loss_timeout_s: PositiveFloat = 0.5  # COM_OF_LOSS_T
+    offboard_loss_timeout_s: PositiveFloat = 1.0  # COM_OF_LOSS_T (PX4's default)
+    # COM_OBL_RC_ACT: 0 Position (no RC: Land), 1 Altitude, 2 Manual, 3 Return, 4 Land,
+    # 5 Hold, 6 Terminate, 7 Disarm (PX4's default 0)
+    offboard_loss_action: Annotated[int, Field(ge=0, le=7)] = 0
+    # where each vehicle's local frame (EKF origin) lies: ``home`` one shared frame at
+    # the mission's home; ``start`` each vehicle's own start, as a PX4 booted there
+    local_origin: Literal["home", "start"] = "home"
+    gcs_link: bool = True  # a ground-station link per vehicle, as PX4 SITL has
+    gcs_port_base: Annotated[int, Field(ge=1024, le=65000)] = 18570
+    gcs_remote_port: Annotated[int, Field(ge=1024, le=65535)] = 14550
+    # the airframe the SITL simulates (truth), a shipped name + overrides; the
+    # mission's ``airframe`` is what the companion believes. None: the mission's
+    airframe: AirframeRef | None = None
+    vehicles: dict[str, VehicleSitlSpec] = {}  # per-vehicle overrides, by vehicle id
     lockstep_timeout_s: PositiveFloat = 2.0  # wall-clock wait for a companion's answer
     # MAVLink 2 signing on every vehicle link: a file with 64 hex digits or a
     # passphrase (relative to the mission file). The SITL then ignores and

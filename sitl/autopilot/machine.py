@@ -3,12 +3,18 @@ the offboard watchdog and its failsafe, as an explicit state machine.
 
 Pure: time (autopilot seconds) comes in, decisions and messages go out; no
 I/O. MAVLink enums are pymavlink's (PX4's custom modes are not in common.xml).
-It behaves like PX4 (main/sub custom modes, OFFBOARD rules, offboard loss ->
-hold -> land), with the differences listed in the README.
+It behaves like PX4 v1.15 (main/sub custom modes; OFFBOARD accepted while
+disarmed, arming refused without a setpoint stream; not ready to arm until the
+estimator is; offboard loss after COM_OF_LOSS_T -> the COM_OBL_RC_ACT action,
+which without RC falls back to Land). STATUSTEXTs carry PX4's own texts;
+events PX4 does not announce (mode changes, failsafes) are events for the
+runner only, never sent (``wire`` False). :mod:`sitl.autopilot.ardupilot`
+derives ArduCopter's personality from this machine.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
@@ -16,6 +22,8 @@ from enum import Enum
 import numpy as np
 
 from companion.link.mavlink_codec import mavlink
+
+HEALTH_DENIED = "Arming denied: Resolve system health failures first"  # PX4 Commander.cpp
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 ON_GROUND_TARGET_M = 0.05  # a hold target this close to the ground keeps the rotors idle
@@ -71,14 +79,32 @@ class Output:
     climb_rate: float = 0.0
 
 
+# COM_OBL_RC_ACT: 0 Position, 1 Altitude, 2 Manual (no RC here: each falls back to Land),
+# 3 Return (flown as Land here), 4 Land, 5 Hold, 6 Terminate, 7 Disarm.
+OBL_HOLD, OBL_TERMINATE, OBL_DISARM = 5, 6, 7
+
+
 @dataclass
 class Params:
-    offboard_loss_timeout_s: float = 0.5  # COM_OF_LOSS_T
-    failsafe_hold_s: float = 5.0  # hold this long after offboard loss, then land
+    offboard_loss_timeout_s: float = 1.0  # COM_OF_LOSS_T (PX4 default)
+    offboard_loss_action: int = 0  # COM_OBL_RC_ACT (PX4 default: Position, without RC -> Land)
+    ready_after_s: float = 0.0  # the estimator converges this long after boot (PX4 SIH: ~40 s)
     land_speed_m_s: float = 0.7  # MPC_LAND_SPEED
     takeoff_alt_m: float = 2.5  # MIS_TAKEOFF_ALT
     takeoff_speed_m_s: float = 1.0
     disarm_after_land_s: float = 2.0  # COM_DISARM_LAND
+
+
+def param_int(value, default=None):
+    """A command parameter that encodes an integer: NaN (MAVLink's "unused") gives
+    ``default``; out of the int32 range too."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        return default
+    if not math.isfinite(v) or abs(v) > 2 ** 31:
+        return default
+    return int(round(v))
 
 
 @dataclass
@@ -96,8 +122,9 @@ class Autopilot:
     _messages: list = field(default_factory=list)
 
     # -- inputs -----------------------------------------------------------
-    def take_messages(self) -> list[tuple[int, str]]:
-        """STATUSTEXTs (severity, text) produced since the last call."""
+    def take_messages(self) -> list[tuple[int, str, bool]]:
+        """(severity, text, wire) produced since the last call: ``wire`` ones go out
+        as STATUSTEXT; the others are events for the runner only."""
         out, self._messages = self._messages, []
         return out
 
@@ -112,14 +139,32 @@ class Autopilot:
             return 0.0
         return (len(recent) - 1) / max(recent[-1] - recent[0], 1e-9)
 
+    def ready(self, t: float) -> bool:
+        """The estimator has converged: preflight checks pass (PX4: pre_flight_checks_pass)."""
+        return t >= self.params.ready_after_s
+
+    def system_status(self, t: float) -> int:
+        """HEARTBEAT system_status as PX4 sends it (streams/HEARTBEAT.hpp)."""
+        if self.armed:
+            return mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
+        return mavlink.MAV_STATE_STANDBY if self.ready(t) else mavlink.MAV_STATE_UNINIT
+
     def command(self, t: float, cmd: int, p: list[float], position: np.ndarray) -> int:
-        """COMMAND_LONG/COMMAND_INT flight commands; returns a MAV_RESULT."""
+        """COMMAND_LONG/COMMAND_INT flight commands; returns a MAV_RESULT. NaN means
+        unused; a required parameter that is NaN or out of range is DENIED."""
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            return self._arm(t, p[0] >= 0.5, int(round(p[1])) == FORCE_DISARM_MAGIC, position)
+            action = param_int(p[0])
+            if action not in (0, 1):
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+                return mavlink.MAV_RESULT_DENIED
+            return self._arm(t, action == 1, param_int(p[1]) == FORCE_DISARM_MAGIC, position)
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            base, main, sub = param_int(p[0]), param_int(p[1]), param_int(p[2], 0)
+            if base is None or main is None:
+                return mavlink.MAV_RESULT_DENIED
+            if not base & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return mavlink.MAV_RESULT_UNSUPPORTED
-            mode = Mode.from_px4(int(p[1]), int(p[2]))
+            mode = Mode.from_px4(main, sub)
             if mode is None:
                 return mavlink.MAV_RESULT_UNSUPPORTED
             return self.set_mode(t, mode, position)
@@ -133,8 +178,9 @@ class Autopilot:
         return mavlink.MAV_RESULT_UNSUPPORTED
 
     def set_mode(self, t: float, mode: Mode, position: np.ndarray, reason: str = "") -> int:
-        if mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0:
-            self._say(mavlink.MAV_SEVERITY_WARNING, "Switching to Offboard denied: no setpoint stream above 2 Hz")
+        # PX4 allows any mode change while disarmed (UserModeIntention::change); armed,
+        # OFFBOARD needs the offboard signal
+        if mode is Mode.OFFBOARD and self.armed and self.stream_rate_hz(t) <= 2.0:
             return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
         if mode is self.mode:
             return mavlink.MAV_RESULT_ACCEPTED
@@ -145,36 +191,52 @@ class Autopilot:
         self._target = np.array(position, float)
         if mode is Mode.TAKEOFF:
             self._target[2] = min(position[2], 0.0) - self.params.takeoff_alt_m
-        self._say(mavlink.MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}")
+        self._say(mavlink.MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}", wire=False)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _arm(self, t: float, arm: bool, force: bool, position) -> int:
         if arm:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED
-            if self.mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0:
-                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Arming denied: no offboard setpoint stream")
-                return mavlink.MAV_RESULT_DENIED
+            if not self.ready(t) or (self.mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0):
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, HEALTH_DENIED)
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             self.armed = True
             self._target = np.array(position, float)
-            self._say(mavlink.MAV_SEVERITY_INFO, "Armed")
+            self._say(mavlink.MAV_SEVERITY_INFO, "Armed by external command")
             return mavlink.MAV_RESULT_ACCEPTED
         if not self.armed:
             return mavlink.MAV_RESULT_ACCEPTED
         if not self.landed and not force:
-            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Disarming denied: not landed")
-            return mavlink.MAV_RESULT_DENIED
-        self._disarm("Disarmed")
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        self._disarm("Disarmed by external command")
         return mavlink.MAV_RESULT_ACCEPTED
 
     def _disarm(self, why: str) -> None:
         self.armed = False
         self._say(mavlink.MAV_SEVERITY_INFO, why)
 
-    def _say(self, severity: int, text: str) -> None:
-        self._messages.append((severity, text[:50]))
+    def _say(self, severity: int, text: str, wire: bool = True) -> None:
+        self._messages.append((severity, text, wire))
 
     # -- the loop ---------------------------------------------------------
+    def _offboard_lost(self, t: float, position) -> None:
+        """COM_OF_LOSS_T passed without a setpoint: the COM_OBL_RC_ACT action (PX4 sends
+        no STATUSTEXT for it; the runner hears it as an event)."""
+        self.failsafe = "offboard"
+        self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: offboard signal lost", wire=False)
+        action = self.params.offboard_loss_action
+        if action == OBL_HOLD:
+            self.set_mode(t, Mode.HOLD, position, " (failsafe: offboard lost)")
+        elif action == OBL_TERMINATE:
+            self.armed = False
+            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: flight termination", wire=False)
+        elif action == OBL_DISARM:
+            self._disarm("Disarmed by failsafe")
+        else:  # Position/Altitude/Manual need RC (none here) and fall back to Land; Return lands here too
+            self.set_mode(t, Mode.LAND, position, " (failsafe: offboard lost)")
+            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing", wire=False)
+
     def update(self, t: float, position: np.ndarray, landed: bool) -> Output:
         """Advance the logic to time t; ``landed`` comes from the vehicle."""
         self.landed = landed
@@ -188,21 +250,19 @@ class Autopilot:
         if self.mode is Mode.OFFBOARD:
             sp = self.setpoint
             if sp is None or t - sp.time > p.offboard_loss_timeout_s:
-                self.failsafe = "offboard"
-                self.set_mode(t, Mode.HOLD, position, " (failsafe: offboard lost)")
-                self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: offboard signal lost, holding")
+                self._offboard_lost(t, position)
+                if not self.armed:
+                    return Output("idle")
             elif sp.rates is not None:
                 return Output("rates", sp)
             else:
                 return Output("attitude", sp)
-        if self.mode is Mode.HOLD and self.failsafe == "offboard" and t - self._mode_since >= p.failsafe_hold_s:
-            self.set_mode(t, Mode.LAND, position, " (failsafe)")
-            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing")
         if self.mode is Mode.TAKEOFF and position[2] <= self._target[2] + TAKEOFF_REACHED_M:
             self.set_mode(t, Mode.HOLD, position)
         if self.mode is Mode.LAND:
             if landed and self._landed_since is not None and t - self._landed_since >= p.disarm_after_land_s:
-                self._disarm("Landing detected, disarmed")
+                self._say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
+                self._disarm("Disarmed by landing")
                 return Output("idle")
             target = np.array([self._target[0], self._target[1], position[2]])
             return Output("position", target=target, climb_rate=-p.land_speed_m_s)
@@ -211,6 +271,12 @@ class Autopilot:
         if landed and self._target[2] >= -ON_GROUND_TARGET_M:  # holding on the ground: stay idle-armed
             return Output("idle")
         return Output("position", target=self._target)
+
+    AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_PX4
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode.custom_mode
 
     @property
     def base_mode(self) -> int:
@@ -224,4 +290,3 @@ class Autopilot:
         if self.armed and self.mode is Mode.TAKEOFF:
             return mavlink.MAV_LANDED_STATE_TAKEOFF
         return mavlink.MAV_LANDED_STATE_IN_AIR
-

@@ -1,10 +1,18 @@
-"""The command microservice: COMMAND_LONG and COMMAND_INT, each answered with a
-COMMAND_ACK. Stream commands go to the telemetry, flight commands to the autopilot."""
+"""The command microservice: COMMAND_LONG and COMMAND_INT, every one answered with
+a COMMAND_ACK. Stream commands go to the telemetry, flight commands to the
+autopilot. NaN parameters mean "unused" (as MAVLink allows): a required one that
+is NaN or out of range is DENIED; a command that raises is FAILED and counted;
+nothing is dropped silently.
+"""
 
 from __future__ import annotations
 
 from companion.link.mavlink_codec import mavlink
+from sitl.autopilot.machine import param_int
 from sitl.vehicle.state import P
+
+MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES = 520
+MAX_MESSAGE_ID = (1 << 24) - 1
 
 
 def command_params(msg) -> list:
@@ -12,6 +20,12 @@ def command_params(msg) -> list:
     if msg.get_type() == "COMMAND_INT":
         return [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
     return [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+
+
+def message_id(value) -> int | None:
+    """A message id parameter, or None when it is NaN or out of range."""
+    mid = param_int(value)
+    return mid if mid is not None and 0 <= mid <= MAX_MESSAGE_ID else None
 
 
 class Commands:
@@ -23,13 +37,29 @@ class Commands:
     def handle(self, ep, msg) -> None:
         s = self.s
         ep.counters.rx_commands += 1
-        cmd, p = msg.command, command_params(msg)
-        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = s.telemetry.set_interval(ep, int(p[0]), p[1])
-        elif cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            result = s.telemetry.send_requested(ep, int(p[0]))
-        else:
-            result = s.autopilots[ep.index].command(s.t, cmd, p, s.x[ep.index, P])
+        cmd = msg.command
+        try:
+            result = self.result_of(ep, cmd, command_params(msg))
+        except (ValueError, TypeError, OverflowError, ArithmeticError):
+            ep.counters.rx_commands_failed += 1
+            result = mavlink.MAV_RESULT_FAILED
         s.transport.send(ep, mavlink.MAVLink_command_ack_message(
             cmd, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
         s.heartbeats.flush_statustext(ep.index)
+
+    def result_of(self, ep, cmd: int, p: list) -> int:
+        s = self.s
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid = message_id(p[0])
+            interval = float(p[1])
+            if mid is None or interval != interval:  # NaN: the interval is required
+                return mavlink.MAV_RESULT_DENIED
+            return s.telemetry.set_interval(ep, mid, interval)
+        if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            mid = message_id(p[0])
+            if mid is None:
+                return mavlink.MAV_RESULT_DENIED
+            return s.telemetry.send_requested(ep, mid)
+        if cmd == MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            return s.telemetry.send_requested(ep, mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        return s.autopilots[ep.index].command(s.t, cmd, p, s.x[ep.index, P])

@@ -11,10 +11,23 @@ import time
 from companion.link.mavlink_codec import mavlink
 
 
-def heartbeat_message(ap):
+def heartbeat_message(ap, t: float):
+    """The vehicle's HEARTBEAT at autopilot time ``t``, as its personality sends it."""
     return mavlink.MAVLink_heartbeat_message(
-        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, ap.base_mode, ap.mode.custom_mode,
-        mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY, 3)
+        mavlink.MAV_TYPE_QUADROTOR, ap.AUTOPILOT_TYPE, ap.base_mode, ap.custom_mode, ap.system_status(t), 3)
+
+
+STATUSTEXT_CHUNK = 50
+
+
+def statustext_messages(severity: int, text: str, text_id: int) -> list:
+    """STATUSTEXT as PX4 sends it: one message, or chunks of 50 bytes that share an
+    ``id`` (non-zero) with ``chunk_seq`` 0, 1, ... (a client reassembles them)."""
+    raw = text.encode("utf-8", "replace")
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [mavlink.MAVLink_statustext_message(severity, raw, 0, 0)]
+    return [mavlink.MAVLink_statustext_message(severity, raw[k:k + STATUSTEXT_CHUNK], text_id, seq)
+            for seq, k in enumerate(range(0, len(raw), STATUSTEXT_CHUNK))]
 
 
 class Heartbeats:
@@ -24,6 +37,11 @@ class Heartbeats:
         self.s = server
         self._last_wall = [0.0] * server.n
         self.on_event = None  # optional callback(vehicle index, text) for each STATUSTEXT
+        self._text_id = 0
+
+    def _next_text_id(self) -> int:
+        self._text_id = self._text_id % 65535 + 1
+        return self._text_id
 
     def handle(self, ep, msg) -> None:
         if msg.get_type() == "TIMESYNC":
@@ -35,7 +53,7 @@ class Heartbeats:
     def tick(self, ep, due: bool) -> None:
         """The heartbeat of this tick's telemetry, when one is due (1 Hz of autopilot time)."""
         if due:
-            self.s.transport.send(ep, heartbeat_message(self.s.autopilots[ep.index]))
+            self.s.transport.send(ep, heartbeat_message(self.s.autopilots[ep.index], self.s.t))
             self._last_wall[ep.index] = time.monotonic()
 
     def wall(self) -> None:
@@ -43,12 +61,14 @@ class Heartbeats:
         now = time.monotonic()
         for ep in self.s.transport.endpoints:
             if now - self._last_wall[ep.index] >= 1.0:
-                self.s.transport.send_now(ep, heartbeat_message(self.s.autopilots[ep.index]))
+                self.s.transport.send_now(ep, heartbeat_message(self.s.autopilots[ep.index], self.s.t))
                 self._last_wall[ep.index] = now
 
     def flush_statustext(self, i: int) -> None:
         ep = self.s.transport.endpoints[i]
-        for severity, text in self.s.autopilots[i].take_messages():
-            self.s.transport.send(ep, mavlink.MAVLink_statustext_message(severity, text.encode(), 0, 0))
+        for severity, text, wire in self.s.autopilots[i].take_messages():
+            if wire:
+                for msg in statustext_messages(severity, text, self._next_text_id()):
+                    self.s.transport.send(ep, msg)
             if self.on_event is not None:
                 self.on_event(i, text)

@@ -22,6 +22,7 @@ from __future__ import annotations
 import time
 
 from sitl.autopilot.machine import Autopilot, Params
+from sitl.autopilot.setup import true_airframe, vehicle_setups
 from sitl.mavlink.commands import Commands
 from sitl.mavlink.heartbeat import Heartbeats
 from sitl.mavlink.lockstep import LockstepGate
@@ -46,18 +47,21 @@ class SitlServer:
     def __init__(self, mission, speed: float = 1.0, lockstep: bool = False,
                  offboard_port_base: int | None = None, local_port_base: int | None = None,
                  tlog_dir=None, signing_key: bytes | None = None, backend: str = "auto",
-                 busy_wait_s: float = 0.0):
+                 busy_wait_s: float = 0.0, autopilot: str | None = None):
         self.mission = mission
         spec = mission.spec.sitl
         self.speed = float(speed)
         self.lockstep = bool(lockstep)
         self.n = len(mission.vehicles)
-        self.airframe = mission.airframe
-        self.fleet = Fleet(mission, backend)
+        self.airframe = true_airframe(mission)  # what is simulated; mission.airframe is the belief
+        self.setups = vehicle_setups(mission, autopilot)
+        self.fleet = Fleet(mission, backend, self.airframe)
         self.dt_tick = self.fleet.dt_tick
         self.max_thrust = self.fleet.max_thrust
-        self.autopilots = [Autopilot(Params(offboard_loss_timeout_s=spec.offboard_loss_timeout_s))
-                           for _ in mission.vehicles]
+        self.autopilots = [Autopilot(Params(offboard_loss_timeout_s=spec.offboard_loss_timeout_s,
+                                            offboard_loss_action=spec.offboard_loss_action,
+                                            ready_after_s=su.ready_after_s))
+                           for su in self.setups]
         self.home = (spec.home_lat_deg, spec.home_lon_deg, spec.home_alt_m)
         self.tick = 0
         self.boot_wall = time.time()

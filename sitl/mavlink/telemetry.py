@@ -135,7 +135,7 @@ def _timesync(s, ep):
 
 
 BUILDERS = {
-    mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda s, ep: heartbeat_message(s.autopilots[ep.index]),
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: lambda s, ep: heartbeat_message(s.autopilots[ep.index], s.t),
     mavlink.MAVLINK_MSG_ID_SYS_STATUS: _sys_status,
     mavlink.MAVLINK_MSG_ID_ATTITUDE: _attitude,
     mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: _attitude_quaternion,

@@ -31,6 +31,7 @@ class LinkCounters:
     rx_setpoints: int = 0
     rx_setpoints_rejected: int = 0
     rx_commands: int = 0
+    rx_commands_failed: int = 0  # answered MAV_RESULT_FAILED: the command raised
     rx_ignored: int = 0
     tx_messages: int = 0
     lockstep_timeouts: int = 0

@@ -19,9 +19,10 @@ OFFBOARD_ATTITUDE_P = 6.0  # 1/s, the attitude loop under offboard attitude setp
 
 
 class Fleet:
-    def __init__(self, mission, backend: str = "auto"):
+    def __init__(self, mission, backend: str = "auto", airframe=None):
+        """``airframe``: the one simulated (the truth), by default the mission's."""
         sim = mission.spec.simulation
-        af = mission.airframe
+        af = mission.airframe if airframe is None else airframe
         self.n = len(mission.vehicles)
         self.dt_tick = 1.0 / sim.control_rate_hz
         substeps = int(round(sim.physics_rate_hz / sim.control_rate_hz))

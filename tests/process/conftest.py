@@ -26,15 +26,21 @@ def port_base():
 @pytest.fixture
 def sitl_thread(port_base):
     """A SitlServer for a one-vehicle mission, running at 4x real time in a thread."""
-    from companion.mission import load_mission
+    import yaml
+
+    from companion.mission import parse_mission
     from sitl.mavlink.server import SitlServer
 
     servers = []
 
-    def start(mission_name="paper_circle.yaml", speed=4.0, lockstep=False):
-        mission = load_mission(MISSIONS / mission_name)
+    def start(mission_name="paper_circle.yaml", speed=4.0, lockstep=False, autopilot=None, **sitl):
+        """``sitl``: fields of the mission's ``sitl`` section (the ground-station link is
+        off unless asked for: parallel runs would share its ports)."""
+        data = yaml.safe_load((MISSIONS / mission_name).read_text())
+        data["sitl"] = {**data.get("sitl", {}), "gcs_link": False, **sitl}
+        mission = parse_mission(data, mission_name, MISSIONS)
         server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=port_base,
-                            local_port_base=port_base + 40)
+                            local_port_base=port_base + 40, autopilot=autopilot)
         stop = threading.Event()
         thread = threading.Thread(target=server.run, kwargs={"stop": stop.is_set}, daemon=True)
         thread.start()

@@ -73,17 +73,68 @@ def test_arm_disarm_and_unsupported_commands(client):
     assert client.command(mav.MAV_CMD_DO_SET_HOME, 1).result == mav.MAV_RESULT_UNSUPPORTED
 
 
-def test_offboard_refused_without_a_stream_then_accepted(client):
-    mark = len(client.msgs)
-    ack = client.command(mav.MAV_CMD_DO_SET_MODE, *OFFBOARD)
-    assert ack.result == mav.MAV_RESULT_TEMPORARILY_REJECTED
-    client.expect("STATUSTEXT", where=lambda m: "denied" in m.text, since=mark)
-    stream_setpoints(client, 0.6)
-    mark = len(client.msgs)
+def test_offboard_accepted_while_disarmed_but_arming_refused_without_a_stream(client):
+    """PX4's rule: OFFBOARD is accepted disarmed without a stream; arming is then refused
+    (TEMPORARILY_REJECTED, PX4's text after the ACK); with a stream it arms."""
     ack = client.command(mav.MAV_CMD_DO_SET_MODE, *OFFBOARD)
     assert ack.result == mav.MAV_RESULT_ACCEPTED
     client.expect("HEARTBEAT", where=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
-    client.expect("STATUSTEXT", where=lambda m: "Offboard" in m.text, since=mark)
+    mark = len(client.msgs)
+    assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    chunks = [client.expect("STATUSTEXT", since=mark, where=lambda m, k=k: m.chunk_seq == k) for k in (0, 1)]
+    assert chunks[0].id == chunks[1].id != 0
+    assert "".join(c.text for c in chunks) == "Arming denied: Resolve system health failures first"
+    stream_setpoints(client, 0.6)
+    assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
+
+
+NAN = float("nan")
+
+
+def test_every_command_is_answered_nan_and_out_of_range_included(client):
+    """MAVSDK sends unused parameters as NaN: each command gets its COMMAND_ACK."""
+    cases = [
+        (mav.MAV_CMD_COMPONENT_ARM_DISARM, [1, NAN, NAN, NAN, NAN, NAN, NAN], mav.MAV_RESULT_ACCEPTED),
+        (mav.MAV_CMD_COMPONENT_ARM_DISARM, [0, NAN, NAN, NAN, NAN, NAN, NAN], mav.MAV_RESULT_ACCEPTED),
+        (mav.MAV_CMD_COMPONENT_ARM_DISARM, [NAN] * 7, mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_COMPONENT_ARM_DISARM, [3e38] + [0] * 6, mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_DO_SET_MODE, [NAN] * 7, mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_DO_SET_MODE, [1, 4, 3, NAN, NAN, NAN, NAN], mav.MAV_RESULT_ACCEPTED),
+        (mav.MAV_CMD_SET_MESSAGE_INTERVAL, [NAN, 1000, NAN, NAN, NAN, NAN, NAN], mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_SET_MESSAGE_INTERVAL, [-5, 1000, 0, 0, 0, 0, 0], mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_SET_MESSAGE_INTERVAL, [mav.MAVLINK_MSG_ID_ATTITUDE, NAN, 0, 0, 0, 0, 0],
+         mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_REQUEST_MESSAGE, [NAN] * 7, mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_REQUEST_MESSAGE, [1e12] + [NAN] * 6, mav.MAV_RESULT_DENIED),
+        (mav.MAV_CMD_REQUEST_MESSAGE, [mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION] + [NAN] * 6,
+         mav.MAV_RESULT_ACCEPTED),
+        (520, [1] + [NAN] * 6, mav.MAV_RESULT_ACCEPTED),  # REQUEST_AUTOPILOT_CAPABILITIES (MAVSDK)
+        (mav.MAV_CMD_NAV_TAKEOFF, [NAN] * 7, mav.MAV_RESULT_DENIED),  # disarmed
+        (mav.MAV_CMD_NAV_LAND, [NAN] * 7, mav.MAV_RESULT_ACCEPTED),
+        (mav.MAV_CMD_DO_SET_HOME, [NAN] * 7, mav.MAV_RESULT_UNSUPPORTED),
+        (54321, [NAN] * 7, mav.MAV_RESULT_UNSUPPORTED),
+    ]
+    for cmd, params, result in cases:
+        assert client.command(cmd, *params).result == result, (cmd, params)
+    # COMMAND_INT too, with NaN floats
+    mark = len(client.msgs)
+    client.conn.mav.command_int_send(1, 1, 0, mav.MAV_CMD_NAV_LAND, 0, 0, NAN, NAN, NAN, NAN, 0, 0, NAN)
+    ack = client.expect("COMMAND_ACK", since=mark, where=lambda m: m.command == mav.MAV_CMD_NAV_LAND)
+    assert ack.result == mav.MAV_RESULT_ACCEPTED
+
+
+def test_not_ready_to_arm_until_ready_after_s(sitl_thread, port_base):
+    sitl_thread(speed=4.0, ready_after_s=2.0)
+    client = Client(port_base)
+    try:
+        hb = client.expect("HEARTBEAT")
+        assert hb.system_status == mav.MAV_STATE_UNINIT
+        assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+        client.expect("HEARTBEAT", timeout_s=5, where=lambda m: m.system_status == mav.MAV_STATE_STANDBY)
+        assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
+        client.expect("HEARTBEAT", where=lambda m: m.system_status == mav.MAV_STATE_ACTIVE)
+    finally:
+        client.close()
 
 
 def test_takeoff_and_land_commands(client):
@@ -108,7 +159,7 @@ def test_parameter_protocol(client):
             "MPC_THR_HOVER"} <= names
     client.conn.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
     pv = client.expect("PARAM_VALUE", where=lambda m: m.param_id == "COM_OF_LOSS_T")
-    assert pv.param_value == pytest.approx(0.5)
+    assert pv.param_value == pytest.approx(1.0)
     client.conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 1.25, mav.MAV_PARAM_TYPE_REAL32)
     pv = client.expect("PARAM_VALUE", where=lambda m: m.param_id == "COM_OF_LOSS_T")
     assert pv.param_value == pytest.approx(1.25)
@@ -117,7 +168,7 @@ def test_parameter_protocol(client):
     assert pv.param_value == pytest.approx(5.57e-6 * 1500 ** 2)  # read-only: unchanged
 
 
-def test_offboard_loss_fails_safe_to_hold_then_land(sitl_thread, port_base):
+def test_offboard_loss_lands_after_com_of_loss_t(sitl_thread, port_base):
     server = sitl_thread(speed=4.0)
     client = Client(port_base)
     try:
@@ -129,14 +180,13 @@ def test_offboard_loss_fails_safe_to_hold_then_land(sitl_thread, port_base):
         ap = server.autopilots[0]
         last = ap.setpoint.time
         mark = len(client.msgs)
-        text = client.expect("STATUSTEXT", timeout_s=5, where=lambda m: "Failsafe" in m.text, since=mark)
-        assert "offboard" in text.text.lower()
-        assert ap.mode in (Mode.HOLD, Mode.LAND) and ap.failsafe == "offboard"
-        hb = client.expect("HEARTBEAT", where=lambda m: m.custom_mode >> 24 in (3, 6))
-        assert hb is not None
+        # PX4's default COM_OBL_RC_ACT (Position) has no RC here: Land at once
+        hb = client.expect("HEARTBEAT", timeout_s=5, where=lambda m: m.custom_mode >> 24 == 6, since=mark)
+        assert hb.system_status == mav.MAV_STATE_CRITICAL  # armed in failsafe
+        assert ap.mode is Mode.LAND and ap.failsafe == "offboard"
         # entered within the loss timeout (+ one control tick) of the last setpoint
-        assert ap._mode_since - last == pytest.approx(0.5, abs=0.011)
-        client.expect("STATUSTEXT", timeout_s=10, where=lambda m: "landing" in m.text)
+        assert ap._mode_since - last == pytest.approx(1.0, abs=0.011)
+        assert not [m for m in client.msgs[mark:] if m.get_type() == "STATUSTEXT"]  # PX4 says nothing
     finally:
         client.close()
 

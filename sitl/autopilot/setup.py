@@ -1,0 +1,52 @@
+"""What the SITL is, per vehicle: the autopilot personality, the airframe it simulates
+(the truth, apart from the companion's belief, the mission's ``airframe``), when its
+estimator is ready, and the estimator's error. Read from the mission's ``sitl``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from companion.mission import MissionError, load_airframe
+from companion.mission.simulation import EstimatorSpec
+from companion.model import Airframe
+
+AUTOPILOTS = ("px4", "ardupilot")
+
+
+@dataclass(frozen=True)
+class VehicleSetup:
+    autopilot: str  # "px4" | "ardupilot"
+    ready_after_s: float
+    estimator: EstimatorSpec
+
+
+def true_airframe(mission) -> Airframe:
+    """The airframe the SITL simulates: ``sitl.airframe``, else the mission's."""
+    ref = mission.spec.sitl.airframe
+    if ref is None:
+        return mission.airframe
+    return load_airframe(ref.name, ref.overrides, f"{mission.source}: sitl")
+
+
+def vehicle_setups(mission, autopilot: str | None = None) -> list[VehicleSetup]:
+    """Each vehicle's setup: its ``sitl.vehicles`` entry over the mission-wide ``sitl``;
+    ``autopilot`` (the command line) overrides the mission-wide personality."""
+    spec = mission.spec.sitl
+    unknown = sorted(set(spec.vehicles) - set(mission.vehicle_ids))
+    if unknown:
+        raise MissionError(f"{mission.source}: sitl.vehicles: unknown vehicle {unknown[0]!r}, "
+                           f"expected one of {mission.vehicle_ids}")
+    out = []
+    for vid in mission.vehicle_ids:
+        own = spec.vehicles.get(vid)
+
+        def pick(name, default):
+            for layer in (own, spec):
+                value = None if layer is None else getattr(layer, name)
+                if value is not None:
+                    return value
+            return default
+        ap = pick("autopilot", None) if own is not None and own.autopilot is not None else None
+        ap = ap or autopilot or spec.autopilot or "px4"
+        out.append(VehicleSetup(ap, float(pick("ready_after_s", 0.0)), pick("estimator", EstimatorSpec())))
+    return out
