@@ -6,7 +6,7 @@ the only place rotor geometry turns into numbers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -37,6 +37,7 @@ class Airframe:
     moment_coefficient: float  # N m/(rad/s)^2
     rotor_speed_max: float  # rad/s
     motor_time_constant: float  # s
+    rate_loop: dict = field(default_factory=dict)  # autopilot -> RateLoopSpec, as identified
 
     @classmethod
     def from_spec(cls, spec) -> "Airframe":
@@ -51,6 +52,7 @@ class Airframe:
             moment_coefficient=float(spec.moment_coefficient_nm_s2),
             rotor_speed_max=float(spec.rotor_speed_max_rad_s),
             motor_time_constant=float(spec.motor_time_constant_s),
+            rate_loop=dict(spec.rate_loop),
         )
 
     @property

@@ -20,3 +20,8 @@ thrust_coefficients_n_s2: [5.0e-6, 5.0e-6, 5.0e-6, 5.0e-6]   # 5 N at 1000 rad/s
 moment_coefficient_nm_s2: 1.0e-7         # 0.1 N m at 1000 rad/s
 rotor_speed_max_rad_s: 1000.0
 motor_time_constant_s: 0.05              # SIH_T_TAU
+# PX4's rate loop on this airframe (MC_*RATE_* defaults), as measured on the real SITL with
+# body-rate steps: roll and pitch follow with gain 1.01 and about 80 ms lag, yaw with gain
+# 0.78 and about 180 ms lag.
+rate_loop:
+  px4: {lag_s: [0.08, 0.08, 0.18], gain: [1.01, 1.01, 0.78]}

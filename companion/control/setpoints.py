@@ -4,7 +4,8 @@ autopilot whose rate loop is (close to) ``tau = J Kp (w_sp - w) + w x J w``.
 To realise an angular acceleration alpha = J^-1 (tau - w x J w) over a
 command hold of T_c, send w_sp = w_mid + alpha / Kp, where w_mid is the rate
 predicted at the middle of the hold: the rate error then averages alpha/Kp
-over the hold. Thrust is normalised by the maximum total thrust. Both
+over the hold. A rate loop that follows with a lag and a steady-state gain g
+(w' = (g w_sp - w) / lag, Kp = 1 / lag) gets w_sp = (w_mid + alpha / Kp) / g. Thrust is normalised by the maximum total thrust. Both
 assumptions (rate-loop bandwidth Kp, maximum thrust) belong to the vehicle
 profile. Pure.
 """
@@ -24,6 +25,7 @@ class RateLoopModel:
     bandwidth: np.ndarray  # (3,) Kp of the autopilot's rate loop, 1/s
     max_thrust: float  # total thrust at full throttle, N
     inertia: np.ndarray  # (3,) diag J, kg m^2
+    gain: np.ndarray | None = None  # (3,) steady-state gain of the rate loop (None: 1)
 
 
 def rate_setpoint(model: RateLoopModel, wrench, omega_mid):
@@ -33,6 +35,8 @@ def rate_setpoint(model: RateLoopModel, wrench, omega_mid):
     w = np.asarray(omega_mid, float)
     alpha = (wrench[..., TORQUE] - cross(w, J * w)) / J
     rates = w + alpha / model.bandwidth
+    if model.gain is not None:
+        rates = rates / model.gain
     thrust = np.clip(wrench[..., THRUST] / model.max_thrust, 0.0, 1.0)
     return rates, thrust
 

@@ -25,9 +25,39 @@ class ThrustOption:
 
 @dataclass(frozen=True)
 class Sample:
-    """A new state sample at autopilot time ``time_s``; the peers not heard yet."""
+    """A new state sample at autopilot time ``time_s``; the peers not heard yet; whether the
+    vehicle is airborne (companion.model.airborne, above where it stood at rest)."""
     time_s: float
     missing_peers: tuple = ()
+    airborne: bool = False
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One of the conditions for flying (``name`` in PhaseConfig.needs): met (``ok`` True),
+    refused for good (False), or not yet (None); ``text`` says which, in one line."""
+    name: str  # "origin", "hover", "autopilot", "start"
+    ok: bool | None
+    text: str
+
+
+@dataclass(frozen=True)
+class CheckFailed:
+    """A check in flight failed (the climb check): end the mission, exit non-zero."""
+    text: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """This vehicle's share of the mission's success criteria (asked for by :class:`Judge`)."""
+    ok: bool
+    text: str
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Wall seconds since the autopilot was found (deadlines that do not wait for samples)."""
+    wall_s: float
 
 
 @dataclass(frozen=True)
@@ -87,6 +117,22 @@ class Control:
 @dataclass(frozen=True)
 class KeepAlive:
     """Send a level keep-alive setpoint (hover thrust if airborne, else zero)."""
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """Take-off: send level body rates at ``fraction`` of the hover thrust."""
+    fraction: float
+
+
+@dataclass(frozen=True)
+class Judge:
+    """Work out this vehicle's :class:`Verdict` and hand it back."""
+
+
+@dataclass(frozen=True)
+class AskAgain:
+    """Ask again for what the autopilot has not answered yet (parameters, origin)."""
 
 
 @dataclass(frozen=True)

@@ -1,15 +1,26 @@
-"""What differs between autopilots: modes, thrust semantics, the rate-loop model.
+"""What differs between autopilots: modes, thrust semantics, readiness, the rate-loop model.
 
 - ``px4``: OFFBOARD through custom main mode 6 (bits 16-23 of custom_mode),
   Hold = AUTO.LOITER (4/3), Land = AUTO.LAND (4/6); thrust is normalised
-  collective thrust 0..1.
-- ``ardupilot``: GUIDED_NOGPS (20), Loiter (5), Land (9);
+  collective thrust 0..1; hover thrust MPC_THR_HOVER; ready to arm when the
+  heartbeat says STANDBY (before, PX4 refuses: "Resolve system health failures first").
+- ``ardupilot``: GUIDED_NOGPS (20), Hold = BRAKE (17) (LOITER takes its climb
+  rate from the RC throttle and descends with it low), Land (9);
   SET_ATTITUDE_TARGET thrust is real normalised thrust only when GUID_OPTIONS
   bit 3 (value 8) is set, otherwise it is a climb-rate request: the
-  companion refuses to fly then, unless allowed to set the bit.
+  companion refuses to fly then, unless allowed to set the bit (and it sets it
+  back on exit); hover thrust MOT_THST_HOVER; ready when the heartbeat says
+  STANDBY and SYS_STATUS's pre-arm check, where reported, is healthy.
+  ArduCopter integrates body-rate commands into an attitude target, which winds
+  up while the vehicle is held by the ground: the take-off is a ramp.
 
-The rate-loop model (``rate_bandwidth``, Kp of ``tau = J Kp (w_sp - w) + w x J w``)
-is what :mod:`companion.control.setpoints` assumes of the autopilot's rate loop.
+The rate-loop model is what :mod:`companion.control.setpoints` assumes of the
+autopilot's rate loop: ``w' = (g w_sp - w) / lag`` per axis, or with the
+bandwidth Kp = 1 / lag, ``tau = J Kp (g w_sp - w) + w x J w``. The profile's
+default is the ideal loop of the bundled SITL (40/40/15 1/s, gain 1); an
+airframe may carry the figures identified on a real autopilot
+(``rate_loop: {px4: {lag_s, gain}}``) and a mission may override both
+(``companion.rate_loop``).
 """
 
 from __future__ import annotations
@@ -34,7 +45,11 @@ class AutopilotProfile:
     modes: dict  # custom mode key -> name, for the log
     thrust_param: str | None = None  # ArduPilot: GUID_OPTIONS
     thrust_bit: int = 0
+    hover_param: str | None = None  # the autopilot's hover thrust, 0..1
     rate_bandwidth: tuple = (40.0, 40.0, 15.0)  # 1/s, roll/pitch/yaw
+    rate_gain: tuple = (1.0, 1.0, 1.0)
+    takeoff: str = "direct"  # "direct" or "ramp" (see companion.mission.flight.CompanionSpec)
+    prearm_bit: bool = False  # readiness also needs SYS_STATUS's pre-arm check, where reported
 
     def mode_params(self, which: str) -> tuple[float, float, float]:
         main, sub = getattr(self, which)
@@ -55,16 +70,38 @@ class AutopilotProfile:
             return self.modes[key]
         return f"main {key[0]} sub {key[1]}" if self.name == "px4" else f"mode {custom_mode}"
 
-    def rate_loop_model(self, airframe) -> RateLoopModel:
-        """The rate loop the setpoints are computed for, with the airframe's thrust and inertia."""
-        return RateLoopModel(np.array(self.rate_bandwidth, float), airframe.max_total_thrust,
-                             airframe.inertia)
+    def rate_loop_model(self, airframe, override=None, max_thrust: float | None = None) -> RateLoopModel:
+        """The rate loop the setpoints are computed for, with the airframe's thrust and inertia:
+        ``override`` (a RateLoopSpec, the mission's), else the airframe's for this autopilot,
+        else the profile's. ``max_thrust``: the calibrated full-throttle thrust (N)."""
+        spec = override if override is not None else airframe.rate_loop.get(self.name)
+        if spec is None:
+            bandwidth, gain = np.array(self.rate_bandwidth, float), np.array(self.rate_gain, float)
+        else:
+            bandwidth, gain = 1.0 / np.array(spec.lag_s, float), np.array(spec.gain, float)
+        return RateLoopModel(bandwidth, airframe.max_total_thrust if max_thrust is None else max_thrust,
+                             airframe.inertia, None if np.all(gain == 1.0) else gain)
+
+    def ready(self, system_status: int | None, prearm: bool | None) -> tuple[bool, str]:
+        """Whether the autopilot reports it can arm, and what it reports. ``prearm``: SYS_STATUS's
+        pre-arm check health, None where not reported."""
+        ok_state = system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
+        name = mavlink.enums["MAV_STATE"][system_status].name.removeprefix("MAV_STATE_") if system_status in \
+            mavlink.enums["MAV_STATE"] else str(system_status)
+        if not ok_state:
+            return False, f"heartbeat system_status {name}, not STANDBY"
+        if self.prearm_bit and prearm is False:
+            return False, "SYS_STATUS pre-arm check failing"
+        return True, f"system_status {name}" + (", pre-arm check healthy" if prearm else "")
 
 
 PROFILES = {
     "px4": AutopilotProfile("px4", (6, 0), (4, 3), (4, 6), {
-        (6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 2): "TAKEOFF", (3, 0): "POSCTL"}),
-    "ardupilot": AutopilotProfile("ardupilot", (20, 0), (5, 0), (9, 0), {
-        (4, 0): "GUIDED", (20, 0): "GUIDED_NOGPS", (5, 0): "LOITER", (9, 0): "LAND", (0, 0): "STABILIZE"},
-        thrust_param="GUID_OPTIONS", thrust_bit=8),
+        (6, 0): "OFFBOARD", (4, 3): "HOLD", (4, 6): "LAND", (4, 2): "TAKEOFF", (3, 0): "POSCTL"},
+        hover_param="MPC_THR_HOVER"),
+    "ardupilot": AutopilotProfile("ardupilot", (20, 0), (17, 0), (9, 0), {
+        (4, 0): "GUIDED", (20, 0): "GUIDED_NOGPS", (5, 0): "LOITER", (9, 0): "LAND", (0, 0): "STABILIZE",
+        (17, 0): "BRAKE", (2, 0): "ALT_HOLD"},
+        thrust_param="GUID_OPTIONS", thrust_bit=8, hover_param="MOT_THST_HOVER", takeoff="ramp",
+        prearm_bit=True),
 }

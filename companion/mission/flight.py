@@ -31,6 +31,9 @@ class AirframeSpec(_Strict):
     moment_coefficient_nm_s2: PositiveFloat
     rotor_speed_max_rad_s: PositiveFloat
     motor_time_constant_s: PositiveFloat = 0.005
+    # How each autopilot's rate loop follows body-rate setpoints on this airframe, as
+    # identified (companion.link.profiles); absent: the profile's default.
+    rate_loop: dict[Literal["px4", "ardupilot"], "RateLoopSpec"] = {}
 
 
 class AirframeRef(_Strict):
@@ -150,12 +153,61 @@ class ZenohSpec(_Strict):
     share_rate_hz: PositiveFloat | None = None
 
 
+class RateLoopSpec(_Strict):
+    """How the autopilot's rate loop follows a body-rate setpoint, per axis (roll, pitch,
+    yaw): w' = (gain w_sp - w) / lag. The companion sends w_sp = (w + lag alpha) / gain."""
+
+    lag_s: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)]
+    gain: Annotated[list[PositiveFloat], Field(min_length=3, max_length=3)] = [1.0, 1.0, 1.0]
+
+
+class OriginSpec(_Strict):
+    """The swarm frame's geodetic origin (companion/swarm_frame.py)."""
+
+    lat_deg: Annotated[float, Field(ge=-90, le=90)]
+    lon_deg: Annotated[float, Field(ge=-180, le=180)]
+    alt_m: FiniteFloat = 0.0  # AMSL
+
+
+class ClimbCheckSpec(_Strict):
+    """After take-off the vehicle must climb: within_s of mission time after engaging, it
+    must have risen rise_m above where it took off (when its reference asks for that much)."""
+
+    within_s: PositiveFloat = 5.0
+    rise_m: PositiveFloat = 0.5
+
+
 class CompanionSpec(_Strict):
     # After the autopilot leaves offboard (a failsafe, a pilot): "never" steps
     # back for good (exit 1); "auto" streams again and asks for offboard once
     # the link has been healthy for rejoin_after_s.
     reengage: Literal["never", "auto"] = "never"
     rejoin_after_s: PositiveFloat = 1.0
+    # Longest wait (wall seconds from the first heartbeat) for the autopilot to be ready:
+    # its local origin, its hover thrust, its thrust option, ready to arm.
+    ready_timeout_s: PositiveFloat = 90.0
+    # Arming refused: asked again after arm_retry_s, doubling up to 8 s, for arm_timeout_s
+    # of autopilot time.
+    arm_retry_s: PositiveFloat = 1.0
+    arm_timeout_s: PositiveFloat = 30.0
+    # Thrust: "airframe" normalises by the airframe's maximum thrust and refuses when the
+    # autopilot's hover thrust differs from the airframe's by more than
+    # hover_thrust_tolerance (relative); "autopilot" maps m g to the autopilot's hover thrust.
+    thrust_calibration: Literal["airframe", "autopilot"] = "airframe"
+    hover_thrust_tolerance: PositiveFloat = 0.15
+    climb_check: ClimbCheckSpec | None = ClimbCheckSpec()
+    # Take-off: "direct" engages the controller at the arm ACK; "ramp" sends level rates and
+    # a thrust ramp until the vehicle is airborne, then engages; "auto": the profile's.
+    takeoff: Literal["auto", "direct", "ramp"] = "auto"
+    takeoff_timeout_s: PositiveFloat = 10.0  # ramp: airborne within this long of the arm ACK
+    rate_loop: RateLoopSpec | None = None  # overrides the airframe's and the profile's model
+    # The vehicle at rest must be within this distance of its mission start in the swarm
+    # frame (None: not checked).
+    start_tolerance_m: PositiveFloat | None = None
+    land_timeout_s: PositiveFloat = 60.0  # end_action land: disarmed within this long
+
+
+AirframeSpec.model_rebuild()
 
 
 @dataclass(frozen=True)
@@ -170,8 +222,14 @@ class FlightPlan:
     nsb: NsbSpec | None
     zenoh: ZenohSpec
     companion: CompanionSpec
+    origin: OriginSpec | None  # None: origin "local", the autopilot's frame is the swarm frame
 
     @classmethod
     def of(cls, spec) -> "FlightPlan":
+        origin = spec.origin
+        if origin is None:  # default: the bundled SITL's home
+            h = spec.sitl
+            origin = OriginSpec(lat_deg=h.home_lat_deg, lon_deg=h.home_lon_deg, alt_m=h.home_alt_m)
         return cls(spec.swarm, spec.simulation.control_rate_hz, spec.simulation.duration_s,
-                   spec.end_action, spec.controller, spec.nsb, spec.zenoh, spec.companion)
+                   spec.end_action, spec.controller, spec.nsb, spec.zenoh, spec.companion,
+                   None if origin == "local" else origin)

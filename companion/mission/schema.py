@@ -11,9 +11,9 @@ from typing import Annotated, Literal
 
 from pydantic import Field
 
-from companion.mission.flight import (AirframeRef, AirframeSpec, CircleTrajectory, CompanionSpec,  # noqa: F401
-                                      ControllerSpec, NsbSpec, ObstacleSpec, VehicleSpec, YawObjective,
-                                      ZenohSpec)
+from companion.mission.flight import (AirframeRef, AirframeSpec, CircleTrajectory, ClimbCheckSpec,  # noqa: F401
+                                      CompanionSpec, ControllerSpec, NsbSpec, ObstacleSpec, OriginSpec,
+                                      RateLoopSpec, VehicleSpec, YawObjective, ZenohSpec)
 from companion.mission.simulation import (PROCESS_FAULT_TYPES, BlackoutFault, CrashFault,  # noqa: F401
                                           FaultSpec, GustFault, LatencyFault, LossFault, NoiseFault,
                                           PartitionFault, RotorFault, SimulationSpec, SitlSpec, WindFault)
@@ -26,6 +26,9 @@ class MissionSpec(_Strict):
     description: str = ""
     frame: Literal["ned", "enu"]
     swarm: Annotated[str, Field(pattern=r"^[A-Za-z0-9_\-]+$")] = "default"
+    # The swarm frame's geodetic origin; positions are NED/ENU about it. "local": each
+    # autopilot's local frame is the swarm frame (mocap); absent: the SITL's home.
+    origin: OriginSpec | Literal["local"] | None = None
     airframe: AirframeRef = AirframeRef()
     controller: ControllerSpec = ControllerSpec()
     nsb: NsbSpec | None = None  # without it each vehicle tracks its goal directly

@@ -60,11 +60,12 @@ def test_attitude_goes_with_a_position_of_the_same_control_period():
 def test_ardupilot_profile_maps_its_modes():
     ap = PROFILES["ardupilot"]
     assert ap.in_offboard(20) and not ap.in_offboard(4)
-    assert [ap.mode_name(m) for m in (4, 20, 5, 9, 0, 17)] == [
-        "GUIDED", "GUIDED_NOGPS", "LOITER", "LAND", "STABILIZE", "mode 17"]
+    assert [ap.mode_name(m) for m in (4, 20, 5, 9, 0, 17, 99)] == [
+        "GUIDED", "GUIDED_NOGPS", "LOITER", "LAND", "STABILIZE", "BRAKE", "mode 99"]
     flag = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     assert ap.mode_params("offboard") == (flag, 20.0, 0.0)
-    assert ap.mode_params("hold") == (flag, 5.0, 0.0) and ap.mode_params("land") == (flag, 9.0, 0.0)
+    # Hold is BRAKE, which holds; not LOITER, which takes its climb rate from the RC throttle
+    assert ap.mode_params("hold") == (flag, 17.0, 0.0) and ap.mode_params("land") == (flag, 9.0, 0.0)
     assert ap.thrust_param == "GUID_OPTIONS" and ap.thrust_bit == 8
 
 

@@ -2,9 +2,10 @@
 
 import pytest
 
-from companion.core.events import (Ack, AutopilotLost, Changed, Command, Connected, Control, Heartbeat,
-                                   KeepAlive, Notice, RequestStreams, RestartReference, Sample,
-                                   SetThrustOption, StatusText, Stop, ThrustOption)
+from companion.core.events import (Ack, AskAgain, AutopilotLost, Changed, CheckFailed, Command, Condition,
+                                   Connected, Control, Heartbeat, Judge, KeepAlive, Notice, Ramp,
+                                   RequestStreams, RestartReference, Sample, SetThrustOption, StatusText,
+                                   Stop, ThrustOption, Tick, Verdict)
 from companion.core.phases import (EXIT_ABORTED, EXIT_DONE, EXIT_LINK, Phase, PhaseConfig, PhaseMachine,
                                    PhaseState, advance)
 from companion.link.mavlink_codec import mavlink
@@ -41,8 +42,9 @@ def test_nominal_flight_visits_every_phase_in_order_and_ends_on_the_ack():
     m = _engaged()
     assert m.handle(Sample(3.52)) == [Control(pytest.approx(2.5, abs=1e-9))]
     out = m.handle(Sample(6.02))  # mission time 5 s: up
-    assert _actions(out) == [Command("hold"), KeepAlive()]
+    assert _actions(out) == [Judge(), Command("hold"), KeepAlive()]
     assert m.phase is Phase.ENDING
+    m.handle(Verdict(True, "mission criteria met"))
     m.handle(Ack(SET_MODE, ACCEPTED))
     assert m.phase is Phase.DONE and m.state.exit_code == EXIT_DONE
     assert [(c.old, c.new) for c in m.history] == [
@@ -54,8 +56,35 @@ def test_nominal_flight_visits_every_phase_in_order_and_ends_on_the_ack():
 
 
 def test_land_is_the_end_action_when_the_mission_says_so():
-    m = _engaged(PhaseConfig(duration_s=1.0, end_action="land"))
-    assert _actions(m.handle(Sample(2.02))) == [Command("land"), KeepAlive()]
+    m = _engaged(PhaseConfig(duration_s=1.0, end_action="land", land_timeout_s=30.0))
+    assert _actions(m.handle(Sample(2.02))) == [Judge(), Command("land"), KeepAlive()]
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.ENDING  # the ACK is not the end: the disarm is
+    m.handle(Heartbeat(True, False, "LAND"))
+    assert m.phase is Phase.ENDING
+    m.handle(Heartbeat(False, False, "LAND"))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_DONE
+    assert m.history[-1].reason == "mission complete: landed and disarmed"
+
+
+def test_a_land_that_never_disarms_is_not_a_success():
+    m = _engaged(PhaseConfig(duration_s=1.0, end_action="land", land_timeout_s=30.0))
+    m.handle(Sample(2.02))
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    m.handle(Sample(32.0))
+    assert m.phase is Phase.ENDING
+    m.handle(Sample(32.03))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason == "not disarmed 30 s after asking to land"
+
+
+def test_the_exit_code_is_the_vehicles_verdict():
+    m = _engaged()
+    m.handle(Sample(6.02))
+    assert m.handle(Verdict(False, "mission criteria not met: final error 1.2 m")) == [
+        Notice("verdict", "mission criteria not met: final error 1.2 m")]
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
 
 
 def test_refused_offboard_streams_again_and_asks_at_the_next_sample():
@@ -68,18 +97,43 @@ def test_refused_offboard_streams_again_and_asks_at_the_next_sample():
     assert _actions(m.handle(Sample(1.01))) == [Command("offboard"), KeepAlive()]
 
 
-def test_refused_arming_aborts_with_the_autopilots_reason():
-    m = PhaseMachine(CFG)
+def _to_arm(cfg=CFG):
+    m = PhaseMachine(cfg)
     m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
     for t in (0.0, 1.0):
         m.handle(Sample(t))
     m.handle(Ack(SET_MODE, ACCEPTED))
-    m.handle(Sample(1.01))
-    assert m.handle(StatusText(4, "Arming denied: busy")) == [Notice("autopilot says",
-                                                                     "autopilot says: Arming denied: busy")]
+    assert _actions(m.handle(Sample(1.01))) == [Command("arm"), KeepAlive()]
+    return m
+
+
+def test_refused_arming_is_asked_again_with_backoff_then_refused_with_the_autopilots_reason():
+    m = _to_arm(PhaseConfig(duration_s=5.0, arm_retry_s=1.0, arm_timeout_s=6.0))
     m.handle(Ack(ARM, DENIED))
+    # PX4 says why after its ACK
+    assert m.handle(StatusText(4, "Arming denied: Resolve system health failures first")) == [
+        Notice("autopilot says", "autopilot says: Arming denied: Resolve system health failures first")]
+    assert m.phase is Phase.ARM
+    assert m.handle(Sample(1.5)) == [KeepAlive()]
+    assert _actions(m.handle(Sample(2.02))) == [Command("arm"), KeepAlive()]  # 1 s after the refusal
+    m.handle(Ack(ARM, DENIED))
+    assert m.handle(Sample(3.5)) == [KeepAlive()]
+    assert _actions(m.handle(Sample(4.03))) == [Command("arm"), KeepAlive()]  # 2 s: doubled
+    m.handle(Ack(ARM, DENIED))
+    assert m.handle(Sample(7.5)) == [KeepAlive()]
+    m.handle(Sample(8.04))  # 4 s later: past arm_timeout_s since the first try
     assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
-    assert m.history[-1].reason == "arming refused (result 2: Arming denied: busy); aborting"
+    assert m.history[-1].reason == ("arming refused 3 times over 7 s (result 2: Arming denied: Resolve "
+                                    "system health failures first); aborting")
+
+
+def test_arming_accepted_on_a_retry_flies():
+    m = _to_arm()
+    m.handle(Ack(ARM, DENIED))
+    m.handle(Sample(2.02))
+    m.handle(Ack(ARM, ACCEPTED))
+    assert m.phase is Phase.TAKEOFF
+    assert _actions(m.handle(Sample(2.03))) == [Control(0.0)]
 
 
 def test_acks_of_other_commands_or_phases_change_nothing():
@@ -162,14 +216,117 @@ def test_thrust_option_is_set_when_allowed_and_refused_otherwise():
     assert m.history[-1].reason.startswith("refusing to fly: GUID_OPTIONS = 0 lacks bit 8")
 
 
-def test_stop_and_a_lost_autopilot_end_the_run_with_their_codes():
+def test_stop_in_flight_holds_and_exits_non_zero():
     m = _engaged()
+    assert _actions(m.handle(Stop())) == [Command("hold")]
+    assert m.phase is Phase.ENDING and m.state.stopping
+    assert m.handle(Stop()) == []  # asked once
+    assert _actions(m.handle(Sample(1.03))) == [KeepAlive()]  # no more control, still streaming
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason == "stopped on request: hold accepted"
+    m = _engaged()  # the hold never acknowledged: the stop gives up after STOP_WAIT_S of wall time
     m.handle(Stop())
-    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_DONE
+    m.handle(Tick(10.0))
+    m.handle(Tick(10.5))
+    assert m.phase is Phase.ENDING
+    m.handle(Tick(11.1))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+
+
+def test_stop_before_flight_and_a_lost_autopilot_end_the_run_with_their_codes():
+    m = PhaseMachine(CFG)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    assert _actions(m.handle(Stop())) == []
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
     m = _engaged()
     m.handle(AutopilotLost(3.0))
     assert m.state.exit_code == EXIT_LINK
     assert m.history[-1].reason == "autopilot lost: no heartbeat for 3 s; stopped commanding"
+
+
+NEEDS = PhaseConfig(duration_s=5.0, needs=("origin", "hover", "autopilot"), ready_timeout_s=30.0)
+
+
+def test_ready_waits_for_every_condition_then_streams():
+    m = PhaseMachine(NEEDS)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    assert m.phase is Phase.READY
+    m.handle(Condition("origin", None, "no local origin yet"))
+    assert m.handle(Condition("hover", True, "hover thrust agrees")) == [Notice("hover", "hover thrust agrees")]
+    m.handle(Condition("autopilot", True, "ready to arm"))
+    assert m.handle(Sample(0.0)) == [KeepAlive()] and m.phase is Phase.READY
+    m.handle(Condition("origin", True, "local origin known"))
+    assert m.phase is Phase.STREAM
+    assert _actions(m.handle(Sample(1.0))) == [Command("offboard"), KeepAlive()]
+
+
+def test_not_ready_in_time_is_refused_naming_what_is_missing():
+    m = PhaseMachine(NEEDS)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m.handle(Condition("origin", None, "no local origin from the autopilot yet"))
+    m.handle(Condition("hover", True, "ok"))
+    m.handle(Condition("autopilot", None, "autopilot not ready to arm: heartbeat system_status BOOT"))
+    assert m.handle(Tick(2.0)) == [AskAgain()]  # unanswered requests go out again
+    assert m.handle(Tick(3.0)) == []
+    m.handle(Tick(30.5))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason == ("refusing to fly: not ready after 30 s: no local origin from the autopilot "
+                                    "yet; autopilot not ready to arm: heartbeat system_status BOOT")
+
+
+def test_a_refused_condition_ends_the_run_with_its_line():
+    m = PhaseMachine(NEEDS)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m.handle(Condition("hover", False, "refusing to fly: the autopilot's hover thrust MPC_THR_HOVER = 0.5, "
+                                       "airframe hummingbird's 0.0978"))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason.startswith("refusing to fly: the autopilot's hover thrust MPC_THR_HOVER = 0.5")
+
+
+RAMP = PhaseConfig(duration_s=5.0, takeoff="ramp", ramp_s=2.0, ramp_to=1.2, takeoff_timeout_s=10.0)
+
+
+def test_ramp_take_off_sends_level_rates_and_a_ramp_until_airborne_and_the_clock_starts_there():
+    m = _to_arm(RAMP)
+    m.handle(Ack(ARM, ACCEPTED))
+    assert m.phase is Phase.TAKEOFF
+    assert m.handle(Sample(1.01)) == [Ramp(0.0)]
+    assert m.handle(Sample(2.01)) == [Ramp(pytest.approx(0.6))]
+    assert m.handle(Sample(4.01)) == [Ramp(pytest.approx(1.2))]
+    assert m.handle(Sample(5.0)) == [Ramp(pytest.approx(1.2))]  # held at ramp_to
+    assert m.handle(Sample(5.01, airborne=True))[-1] == Control(0.0)
+    assert m.phase is Phase.ENGAGED and m.state.t0 == 5.01  # not the arm ACK
+    assert m.handle(Sample(6.01)) == [Control(pytest.approx(1.0))]
+
+
+def test_ramp_take_off_that_never_lifts_lands_and_exits_non_zero():
+    m = _to_arm(RAMP)
+    m.handle(Ack(ARM, ACCEPTED))
+    m.handle(Sample(11.0))
+    assert m.phase is Phase.TAKEOFF
+    assert _actions(m.handle(Sample(11.02))) == [Command("land"), KeepAlive()]
+    assert m.phase is Phase.ENDING and m.state.exit_code == EXIT_ABORTED
+    assert m.history[-1].reason.startswith("not airborne 10 s after arming")
+
+
+def test_a_failed_climb_check_ends_the_mission_with_the_end_action_and_exit_1():
+    m = _engaged()
+    assert _actions(m.handle(CheckFailed("not climbing: risen 0.01 m"))) == [Command("hold")]
+    assert m.phase is Phase.ENDING and m.state.exit_code == EXIT_ABORTED
+    m.handle(Ack(SET_MODE, ACCEPTED))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+
+
+def test_a_thrust_option_the_companion_set_is_set_back_on_exit():
+    import dataclasses
+    m = PhaseMachine(dataclasses.replace(ARDU, may_set_thrust_option=True))
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))
+    m.handle(ThrustOption(1))
+    m.handle(ThrustOption(9))  # the echo of the set
+    assert m.phase is Phase.STREAM
+    out = m.handle(AutopilotLost(3.0))
+    assert _actions(out) == [SetThrustOption(1)]
 
 
 def test_advance_is_pure():
