@@ -1,5 +1,6 @@
 """Sensor models behind the telemetry: IMU (specific force, gyro, magnetometer,
-barometer), altitude, and the geodetic position about the mission's home.
+barometer), altitude, and the geodetic position about the mission's home (the
+tangent plane of :mod:`companion.swarm_frame`), the EKF origin and home.
 
 Each is a message builder taking (server, endpoint), as in :mod:`sitl.mavlink.telemetry`.
 """
@@ -12,29 +13,39 @@ import numpy as np
 
 from companion.frames import GRAVITY, euler_from_rotation, quat_to_rotation
 from companion.link.mavlink_codec import mavlink
+from companion.swarm_frame import ALT_MM, DEG_E7, Geodetic, geodetic_of
 from sitl.vehicle.state import P, Q, THRUST, V, W, Z, landed, ned_velocity
 
-EARTH_RADIUS_M = 6378137.0
 MAGNETIC_FIELD_NED_GAUSS = np.array([0.21, 0.01, 0.43])
 SEA_LEVEL_HPA = 1013.25
 
 
-def geodetic(home, p):
-    """(lat deg, lon deg, alt m AMSL) of a NED position about ``home`` (flat earth)."""
-    lat0, lon0, alt0 = home
-    lat = lat0 + math.degrees(p[0] / EARTH_RADIUS_M)
-    lon = lon0 + math.degrees(p[1] / (EARTH_RADIUS_M * math.cos(math.radians(lat0))))
-    return lat, lon, alt0 - p[2]
+def geodetic(home, p) -> Geodetic:
+    """The geodetic point of NED ``p`` (m) in the tangent plane at ``home`` (lat, lon, alt)."""
+    return geodetic_of(Geodetic(*home), p)
+
+
+def grid(g: Geodetic) -> tuple[int, int, int]:
+    """MAVLink's int32 (degE7, degE7, mm) of a point, rounded to the nearest."""
+    return round(g.lat_deg / DEG_E7), round(g.lon_deg / DEG_E7), round(g.alt_m / ALT_MM)
 
 
 def global_position(s, ep):
     x = s.x_meas[ep.index]
-    lat, lon, alt = geodetic(s.home, x[P])
+    lat, lon, alt = grid(geodetic(s.home, x[P]))
     v = ned_velocity(x)
     hdg = (math.degrees(euler_from_rotation(quat_to_rotation(x[Q]))[2]) % 360.0) * 100
     return mavlink.MAVLink_global_position_int_message(
-        s.time_boot_ms, int(lat * 1e7), int(lon * 1e7), int(alt * 1000), int(-x[Z] * 1000),
+        s.time_boot_ms, lat, lon, alt, int(round((s.origin_ned[ep.index, 2] - x[Z]) * 1000)),
         int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), int(hdg) % 36000)
+
+
+def gps_global_origin(s, ep):
+    """The vehicle's EKF origin, exactly on the MAVLink grid, once its estimator is ready."""
+    if not s.autopilots[ep.index].ready(s.t):
+        return None
+    lat, lon, alt = grid(s.origins[ep.index])
+    return mavlink.MAVLink_gps_global_origin_message(lat, lon, alt, int(s.t * 1e6))
 
 
 def highres_imu(s, ep):
@@ -59,7 +70,8 @@ def altitude(s, ep):
 
 
 def home_position(s, ep):
+    """Home: the start, geodetic and in the vehicle's local frame."""
     start = s.mission.vehicles[ep.index].start
-    la, lo, al = geodetic(s.home, start)
-    return mavlink.MAVLink_home_position_message(int(la * 1e7), int(lo * 1e7), int(al * 1000),
-                                                 *start, [1, 0, 0, 0], 0, 0, 0, int(s.t * 1e6))
+    la, lo, al = grid(geodetic(s.home, start))
+    return mavlink.MAVLink_home_position_message(la, lo, al, *(start - s.origin_ned[ep.index]),
+                                                 [1, 0, 0, 0], 0, 0, 0, int(s.t * 1e6))

@@ -23,7 +23,9 @@ import time
 
 from sitl.autopilot.machine import Autopilot, Params
 from sitl.autopilot.setup import true_airframe, vehicle_setups
+from companion.swarm_frame import Geodetic
 from sitl.mavlink.commands import Commands
+from sitl.mavlink.estimator import Estimator, local_origins
 from sitl.mavlink.heartbeat import Heartbeats
 from sitl.mavlink.lockstep import LockstepGate
 from sitl.mavlink.offboard import Offboard
@@ -63,6 +65,11 @@ class SitlServer:
                                             ready_after_s=su.ready_after_s))
                            for su in self.setups]
         self.home = (spec.home_lat_deg, spec.home_lon_deg, spec.home_alt_m)
+        self.home_geodetic = Geodetic(*self.home)
+        # each vehicle's EKF origin and its NED position in the home plane (zero: one shared frame)
+        self.origins, self.origin_ned = local_origins(self.home_geodetic, [v.start for v in mission.vehicles],
+                                                      spec.local_origin)
+        self.estimator = Estimator(mission, self.setups)
         self.tick = 0
         self.boot_wall = time.time()
         self.faults = FaultSchedule(mission)
@@ -150,7 +157,7 @@ class SitlServer:
         compute their answers (recording the state of t costs no wall time there)."""
         self.gate.begin_tick()
         self.transport.begin_tick()
-        self.x_meas = self.faults.noisy(self.mission_t, self.x)
+        self.x_meas = self.estimator.apply(self.faults.noisy(self.mission_t, self.x))
         if self.timing is not None:
             self.timing.on_tick(self.time_boot_ms, time.perf_counter())
         hb_due = self.tick % max(1, int(round(1.0 / self.dt_tick))) == 0

@@ -25,6 +25,7 @@ DEFAULT_STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_ALTITUDE: 2.0,
     mavlink.MAVLINK_MSG_ID_ODOMETRY: 10.0,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: 0.2,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: 1.0,
 }
@@ -50,7 +51,9 @@ class Telemetry:
                 continue
             due = ep.next_due.get(msg_id, t)
             if t + 1e-9 >= due:
-                self.s.transport.send(ep, BUILDERS[msg_id](self.s, ep))
+                msg = BUILDERS[msg_id](self.s, ep)
+                if msg is not None:  # None: not available yet (no origin before the estimator is ready)
+                    self.s.transport.send(ep, msg)
                 period = max(1.0 / hz, dt)
                 ep.next_due[msg_id] = due + period if due + period > t else t + period
 
@@ -70,7 +73,10 @@ class Telemetry:
         build = BUILDERS.get(msg_id)
         if build is None:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        self.s.transport.send(ep, build(self.s, ep))
+        msg = build(self.s, ep)
+        if msg is None:
+            return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        self.s.transport.send(ep, msg)
         return mavlink.MAV_RESULT_ACCEPTED
 
     def stamp_of(self, ep, msg) -> int | None:
@@ -104,7 +110,8 @@ def _attitude_quaternion(s, ep):
 
 def _local_position(s, ep):
     x = s.x_meas[ep.index]
-    return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *x[P], *ned_velocity(x))
+    return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *(x[P] - s.origin_ned[ep.index]),
+                                                      *ned_velocity(x))
 
 
 def _extended_sys_state(s, ep):
@@ -115,7 +122,8 @@ def _odometry(s, ep):
     x = s.x_meas[ep.index]
     no_covariance = [float("nan")] + [0.0] * 20
     return mavlink.MAVLink_odometry_message(
-        int(s.t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *x[P], list(x[Q]), *x[V],
+        int(s.t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *(x[P] - s.origin_ned[ep.index]),
+        list(x[Q]), *x[V],
         *x[W], no_covariance, no_covariance, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
@@ -146,6 +154,7 @@ BUILDERS = {
     mavlink.MAVLINK_MSG_ID_ALTITUDE: sensors.altitude,
     mavlink.MAVLINK_MSG_ID_ODOMETRY: _odometry,
     mavlink.MAVLINK_MSG_ID_HOME_POSITION: sensors.home_position,
+    mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: sensors.gps_global_origin,
     mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: _autopilot_version,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: _system_time,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: _timesync,
