@@ -79,11 +79,12 @@ class Companion:
         self._hover_done = False
         self._sys_status_seen = False
         self._prearm = None
-        self._start_done = False
+        self._origin_dz = 0.0
+        self._height_aligned = None
         self._stop_sent = False
         self._restore_sent = False
         self.climb = None  # ClimbCheck, from engagement
-        self.verdict = VehicleVerdict(mission.spec.success)
+        self.verdict = VehicleVerdict(mission.spec.success, mission.spec.controller.yaw.heading_deg)
         self._verdict_line = None
 
     @property
@@ -189,10 +190,12 @@ class Companion:
             return
         frame = SwarmFrame(self.swarm_origin, new.point)
         where = f"local origin {new.point} ({new.source}): at {np.round(frame.offset, 3).tolist()} m in the swarm frame"
-        if self.phases.state.in_control or self.phase in (Phase.ENDING, Phase.DONE):
-            log.warning("%s; keeping the origin in use while flying", where, extra={"once": "origin moved"})
+        if self.phase not in (Phase.CONNECT, Phase.READY):  # aligned and checked: keep it
+            log.warning("%s; keeping the origin in use since the ready phase", where,
+                        extra={"once": "origin moved"})
             return
         self.frame = frame
+        self._origin_dz = float(frame.offset[2])
         if "origin" in self.phases.state.met:
             log.info("%s", where)
         self._do(ev.Condition("origin", True, where))
@@ -211,16 +214,31 @@ class Companion:
             self._ground_z = float(s.position[2])
         up = airborne(s.position - np.array([0.0, 0.0, self._ground_z]))
         s = VehicleState(s.time_s, self.frame.to_swarm(s.position), s.attitude, s.velocity_body, s.rates)
-        if not self._start_done and self.phase is Phase.READY and \
-                (self.origins is None or "origin" in self.phases.state.met):
-            self._start_done = True
-            ok, text = start_check(self.vehicle.id, s.position, self.vehicle.start, self.policy.start_tolerance_m)
-            self._do(ev.Condition("start", ok, text))
+        if self.phase is Phase.READY and (self.origins is None or "origin" in self.phases.state.met):
+            s = self._at_start(s)
         missing = ()
         if self.peers is not None:
             self.peers.exchange(s, self.phases.state.in_control)
             missing = self.peers.missing()
         self._do(ev.Sample(s.time_s, missing, bool(up)), s)
+
+    def _at_start(self, s):
+        """In the ready phase, every sample: the vehicle at rest against its mission start
+        (aligning its height first, when the mission asks); the sample as aligned."""
+        if self.policy.align_height_at_start:
+            dz = float(self.vehicle.start[2] - s.position[2])
+            if dz != 0.0:
+                self.frame.offset = self.frame.offset + np.array([0.0, 0.0, dz])
+                s = VehicleState(s.time_s, s.position + np.array([0.0, 0.0, dz]), s.attitude,
+                                 s.velocity_body, s.rates)
+            self._height_aligned = dz
+        ok, text = start_check(self.vehicle.id, s.position, self.vehicle.start, self.policy.start_tolerance_m)
+        if not ok:  # the estimate may still be settling: wait (refused at the ready deadline)
+            ok = None
+        elif self.policy.align_height_at_start:
+            text += f"; height aligned to the start by {self.frame.offset[2] - self._origin_dz:+.3f} m"
+        self._do(ev.Condition("start", ok, text))
+        return s
 
     # -- what the phase machine asks for ----------------------------------------
     def _do(self, event, s=None) -> None:
@@ -317,6 +335,7 @@ class Companion:
         """The companion's counters and transitions (the runner folds them into summary.json)."""
         st = self.link.stats
         return {"phase": self.phase.value, "exit_code": self.exit_code, "verdict": self._verdict_line,
+                "figures": self.verdict.figures(),
                 "origin": None if self.origins is None or self.origins.origin is None else {
                     "source": self.origins.origin.source, "swarm_offset_m": self.frame.offset.tolist()},
                 **memory_mb(),

@@ -26,3 +26,14 @@ def model(airframe):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def pytest_addoption(parser):
+    """Opt-in tests against the real SITLs (tests/external/): where each one is."""
+    group = parser.getgroup("real SITLs", "tests/external/: fly the shipped missions on real autopilot SITLs")
+    group.addoption("--px4-sih", default=None, metavar="PATH",
+                    help="PX4 SIH: a launcher (run as PATH INSTANCE) or a px4_sitl_sih build directory")
+    group.addoption("--arducopter-sitl", default=None, metavar="PATH",
+                    help="ArduCopter SITL: a launcher (run as PATH INSTANCE) or the arducopter binary")
+    group.addoption("--sitl-instance", type=int, default=5, metavar="N",
+                    help="instance number of the real SITLs (ports 14540+N, tcp 5760+10N; default 5)")

@@ -85,22 +85,37 @@ class ClimbCheck:
 
 class VehicleVerdict:
     """This vehicle's share of the mission's success criteria, from its own estimate:
-    goal (final error of p_o within ``goal_tolerance_m``), tilt and tracking."""
+    goal (final error of p_o within ``goal_tolerance_m``), tilt and tracking; and the
+    figures a user checks (yaw against the mission's heading, mean tracking error)."""
 
-    def __init__(self, success):
+    def __init__(self, success, heading_deg: float = 0.0):
         self.s = success
+        self.heading = math.radians(heading_deg)
         self.max_tilt_deg = 0.0
+        self.max_yaw_error_deg = 0.0
         self.max_tracking_after_m = 0.0
+        self._sum_after, self._n_after = 0.0, 0
         self.final_error_m = math.nan
 
     def update(self, t: float, p_o, p_d, attitude) -> None:
         R = quat_to_rotation(attitude)
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(R[2, 2])))))
         self.max_tilt_deg = max(self.max_tilt_deg, tilt)
+        yaw_err = math.remainder(math.atan2(float(R[1, 0]), float(R[0, 0])) - self.heading, math.tau)
+        self.max_yaw_error_deg = max(self.max_yaw_error_deg, abs(math.degrees(yaw_err)))
         err = float(np.linalg.norm(np.asarray(p_o) - np.asarray(p_d)))
         self.final_error_m = err
         if t >= self.s.tracking_after_s:
             self.max_tracking_after_m = max(self.max_tracking_after_m, err)
+            self._sum_after += err
+            self._n_after += 1
+
+    def figures(self) -> dict:
+        return {"final_error_m": self.final_error_m, "max_tilt_deg": self.max_tilt_deg,
+                "max_yaw_error_deg": self.max_yaw_error_deg,
+                "tracking_after_s": self.s.tracking_after_s,
+                "max_tracking_error_after_m": self.max_tracking_after_m,
+                "mean_tracking_error_after_m": self._sum_after / self._n_after if self._n_after else math.nan}
 
     def result(self) -> tuple[bool, str]:
         s, fails = self.s, []
@@ -111,8 +126,10 @@ class VehicleVerdict:
         if s.tracking_error_max_m is not None and self.max_tracking_after_m > s.tracking_error_max_m:
             fails.append(f"tracking error {self.max_tracking_after_m:.3f} m after {s.tracking_after_s:g} s "
                          f"> {s.tracking_error_max_m:g} m")
-        figures = (f"final error {self.final_error_m:.3f} m, max tilt {self.max_tilt_deg:.1f} deg, "
-                   f"max tracking error after {s.tracking_after_s:g} s {self.max_tracking_after_m:.3f} m")
+        f = self.figures()
+        figures = (f"final error {self.final_error_m:.3f} m, max tilt {self.max_tilt_deg:.1f} deg, max yaw "
+                   f"error {self.max_yaw_error_deg:.1f} deg, tracking error after {s.tracking_after_s:g} s "
+                   f"mean {f['mean_tracking_error_after_m']:.3f} m max {self.max_tracking_after_m:.3f} m")
         if fails:
-            return False, "mission criteria not met: " + "; ".join(fails)
+            return False, "mission criteria not met: " + "; ".join(fails) + f" ({figures})"
         return True, "mission criteria met: " + figures

@@ -204,6 +204,10 @@ class CompanionSpec(_Strict):
     # The vehicle at rest must be within this distance of its mission start in the swarm
     # frame (None: not checked).
     start_tolerance_m: PositiveFloat | None = None
+    # At rest before arming, shift the vehicle's swarm-frame height so that it stands at its
+    # mission start's height: GPS altitude (hence a GPS origin's) is off by metres; PX4 SIH's
+    # estimator was 2 m off at rest. Horizontal positions are left as the origin gives them.
+    align_height_at_start: bool = False
     land_timeout_s: PositiveFloat = 60.0  # end_action land: disarmed within this long
 
 

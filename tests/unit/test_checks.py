@@ -63,10 +63,10 @@ def test_vehicle_verdict_is_the_missions_criteria_for_this_vehicle():
     assert ok and text.startswith("mission criteria met: final error 0.100 m, max tilt 5.7 deg")
     v.update(10.01, [0, 0, -2.0], [0, 0, -3], level)
     ok, text = v.result()
-    assert not ok and text == "mission criteria not met: final error 1.000 m > goal tolerance 0.2 m"
+    assert not ok and text.startswith("mission criteria not met: final error 1.000 m > goal tolerance 0.2 m (")
     tilted = VehicleVerdict(SuccessSpec(goal_tolerance_m=None, max_tilt_deg=20.0))
     tilted.update(0.0, [0, 0, 0], [0, 0, 0], quat_from_euler(0.6, 0.0, 0.0))
-    assert tilted.result() == (False, "mission criteria not met: tilt 34.4 deg > 20 deg")
+    assert tilted.result()[1].startswith("mission criteria not met: tilt 34.4 deg > 20 deg (")
 
 
 def test_rate_loop_model_profile_default_airframe_and_mission_override():
