@@ -35,6 +35,7 @@ PX4_AUTO_TAKEOFF, PX4_AUTO_LOITER, PX4_AUTO_LAND = 2, 3, 6
 
 
 class Mode(Enum):
+    POSCTL = (PX4_MAIN_POSCTL, 0)  # only as the offboard-loss fallback: it needs RC, which there is none of
     HOLD = (PX4_MAIN_AUTO, PX4_AUTO_LOITER)
     TAKEOFF = (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF)
     LAND = (PX4_MAIN_AUTO, PX4_AUTO_LAND)
@@ -47,7 +48,18 @@ class Mode(Enum):
 
     @property
     def label(self) -> str:
-        return {"HOLD": "Hold", "TAKEOFF": "Takeoff", "LAND": "Land", "OFFBOARD": "Offboard"}[self.name]
+        return {"HOLD": "Hold", "TAKEOFF": "Takeoff", "LAND": "Land", "OFFBOARD": "Offboard",
+                "POSCTL": "Position"}[self.name]
+
+    @property
+    def base_flags(self) -> int:
+        """HEARTBEAT base_mode flags PX4 derives from the control mode (besides armed, custom)."""
+        if self is Mode.OFFBOARD:
+            return 0
+        if self is Mode.POSCTL:  # seen on PX4 SIH after offboard loss: 209 armed = 128|64|16|1
+            return mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        return (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)  # 29 disarmed in Hold, as PX4 SIH
 
     @classmethod
     def from_px4(cls, main: int, sub: int):
@@ -143,11 +155,15 @@ class Autopilot:
         """The estimator has converged: preflight checks pass (PX4: pre_flight_checks_pass)."""
         return t >= self.params.ready_after_s
 
+    def can_arm(self, t: float) -> bool:
+        """PX4's pre_flight_checks_pass: the estimator, and in OFFBOARD the offboard signal."""
+        return self.ready(t) and not (self.mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0)
+
     def system_status(self, t: float) -> int:
         """HEARTBEAT system_status as PX4 sends it (streams/HEARTBEAT.hpp)."""
         if self.armed:
             return mavlink.MAV_STATE_CRITICAL if self.failsafe else mavlink.MAV_STATE_ACTIVE
-        return mavlink.MAV_STATE_STANDBY if self.ready(t) else mavlink.MAV_STATE_UNINIT
+        return mavlink.MAV_STATE_STANDBY if self.can_arm(t) else mavlink.MAV_STATE_UNINIT
 
     def command(self, t: float, cmd: int, p: list[float], position: np.ndarray) -> int:
         """COMMAND_LONG/COMMAND_INT flight commands; returns a MAV_RESULT. NaN means
@@ -167,6 +183,8 @@ class Autopilot:
             mode = Mode.from_px4(main, sub)
             if mode is None:
                 return mavlink.MAV_RESULT_UNSUPPORTED
+            if mode is Mode.POSCTL and self.armed:  # needs manual control: none here
+                return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             return self.set_mode(t, mode, position)
         if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
             if not self.armed:
@@ -198,7 +216,7 @@ class Autopilot:
         if arm:
             if self.armed:
                 return mavlink.MAV_RESULT_ACCEPTED
-            if not self.ready(t) or (self.mode is Mode.OFFBOARD and self.stream_rate_hz(t) <= 2.0):
+            if not self.can_arm(t):
                 self._say(mavlink.MAV_SEVERITY_CRITICAL, HEALTH_DENIED)
                 return mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             self.armed = True
@@ -233,7 +251,10 @@ class Autopilot:
             self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: flight termination", wire=False)
         elif action == OBL_DISARM:
             self._disarm("Disarmed by failsafe")
-        else:  # Position/Altitude/Manual need RC (none here) and fall back to Land; Return lands here too
+        elif action <= 2:  # Position/Altitude/Manual: the mode shows (POSCTL), without RC it descends
+            self.set_mode(t, Mode.POSCTL, position, " (failsafe: offboard lost)")
+            self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing", wire=False)
+        else:  # Land; Return is flown as Land here
             self.set_mode(t, Mode.LAND, position, " (failsafe: offboard lost)")
             self._say(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe: landing", wire=False)
 
@@ -259,10 +280,12 @@ class Autopilot:
                 return Output("attitude", sp)
         if self.mode is Mode.TAKEOFF and position[2] <= self._target[2] + TAKEOFF_REACHED_M:
             self.set_mode(t, Mode.HOLD, position)
-        if self.mode is Mode.LAND:
+        if self.mode in (Mode.LAND, Mode.POSCTL):
             if landed and self._landed_since is not None and t - self._landed_since >= p.disarm_after_land_s:
                 self._say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
                 self._disarm("Disarmed by landing")
+                if self.failsafe == "offboard":  # the failsafe clears: PX4 is back in the user's mode
+                    self.mode, self.failsafe = Mode.OFFBOARD, None
                 return Output("idle")
             target = np.array([self._target[0], self._target[1], position[2]])
             return Output("position", target=target, climb_rate=-p.land_speed_m_s)
@@ -273,6 +296,8 @@ class Autopilot:
         return Output("position", target=self._target)
 
     AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_PX4
+    TEXT_NEEDS_GCS = True  # PX4 sends STATUSTEXT only on links where a GCS heartbeat is heard
+    TEXT_END = "\t"  # PX4's texts end with the tab that separates them from their event arguments
 
     @property
     def custom_mode(self) -> int:
@@ -280,12 +305,13 @@ class Autopilot:
 
     @property
     def base_mode(self) -> int:
-        return mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        return (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | self.mode.base_flags
+                | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0))
 
     def landed_state(self) -> int:
         if self.landed:
             return mavlink.MAV_LANDED_STATE_ON_GROUND
-        if self.armed and self.mode is Mode.LAND:
+        if self.armed and self.mode in (Mode.LAND, Mode.POSCTL):
             return mavlink.MAV_LANDED_STATE_LANDING
         if self.armed and self.mode is Mode.TAKEOFF:
             return mavlink.MAV_LANDED_STATE_TAKEOFF

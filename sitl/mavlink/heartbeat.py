@@ -18,6 +18,7 @@ def heartbeat_message(ap, t: float):
 
 
 STATUSTEXT_CHUNK = 50
+GCS_TIMEOUT_S = 3.0  # PX4 mavlink_receiver: a GCS counts as connected this long after its heartbeat
 
 
 def statustext_messages(severity: int, text: str, text_id: int) -> list:
@@ -35,7 +36,7 @@ class Heartbeats:
 
     def __init__(self, server):
         self.s = server
-        self._last_wall = [0.0] * server.n
+        self._last_wall = {}
         self.on_event = None  # optional callback(vehicle index, text) for each STATUSTEXT
         self._text_id = 0
 
@@ -47,28 +48,39 @@ class Heartbeats:
         if msg.get_type() == "TIMESYNC":
             if msg.tc1 == 0:  # a request: answer with our time
                 self.s.transport.send(ep, mavlink.MAVLink_timesync_message(int(self.s.t * 1e9), msg.ts1))
-        elif msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER:  # companions gate lockstep; GCSs do not
+        elif msg.type == mavlink.MAV_TYPE_GCS:  # PX4 sends STATUSTEXT only where a GCS is heard
+            ep.gcs_heard_t = self.s.t
+        elif msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER and not ep.gcs:  # companions gate lockstep
             ep.companion_seen_wall = time.monotonic()
 
     def tick(self, ep, due: bool) -> None:
         """The heartbeat of this tick's telemetry, when one is due (1 Hz of autopilot time)."""
         if due:
             self.s.transport.send(ep, heartbeat_message(self.s.autopilots[ep.index], self.s.t))
-            self._last_wall[ep.index] = time.monotonic()
+            self._last_wall[id(ep)] = time.monotonic()
 
     def wall(self) -> None:
         """At least one heartbeat per wall second, even when the clock stalls."""
         now = time.monotonic()
-        for ep in self.s.transport.endpoints:
-            if now - self._last_wall[ep.index] >= 1.0:
+        for ep in self.s.transport.all_endpoints:
+            if now - self._last_wall.get(id(ep), 0.0) >= 1.0:
                 self.s.transport.send_now(ep, heartbeat_message(self.s.autopilots[ep.index], self.s.t))
-                self._last_wall[ep.index] = now
+                self._last_wall[id(ep)] = now
+
+    def hears_text(self, ep) -> bool:
+        """PX4 sends STATUSTEXT only on links where a GCS heartbeat was heard (3 s)."""
+        ap = self.s.autopilots[ep.index]
+        return not ap.TEXT_NEEDS_GCS or (ep.gcs_heard_t is not None and self.s.t - ep.gcs_heard_t <= GCS_TIMEOUT_S)
 
     def flush_statustext(self, i: int) -> None:
-        ep = self.s.transport.endpoints[i]
-        for severity, text, wire in self.s.autopilots[i].take_messages():
+        links = self.s.transport.links_of(i)
+        ap = self.s.autopilots[i]
+        for severity, text, wire in ap.take_messages():
             if wire:
-                for msg in statustext_messages(severity, text, self._next_text_id()):
-                    self.s.transport.send(ep, msg)
+                msgs = statustext_messages(severity, text + ap.TEXT_END, self._next_text_id())
+                for ep in links:
+                    if self.hears_text(ep):
+                        for msg in msgs:
+                            self.s.transport.send(ep, msg)
             if self.on_event is not None:
                 self.on_event(i, text)

@@ -50,7 +50,8 @@ class Offboard:
             ep.counters.rx_setpoints_rejected += 1
             return
         ep.counters.rx_setpoints += 1
-        self.s.gate.answered(ep.index, int(msg.time_boot_ms))
-        if self.s.timing is not None:
+        if not ep.gcs:  # a ground station's setpoints fly the vehicle but never gate lockstep
+            self.s.gate.answered(ep.index, int(msg.time_boot_ms))
+        if self.s.timing is not None and not ep.gcs:
             self.s.timing.on_answer(ep.index, int(msg.time_boot_ms), time.perf_counter())
         self.s.autopilots[ep.index].on_setpoint(sp)

@@ -26,6 +26,7 @@ from sitl.autopilot.setup import true_airframe, vehicle_setups
 from companion.swarm_frame import Geodetic
 from sitl.mavlink.commands import Commands
 from sitl.mavlink.estimator import Estimator, local_origins
+from sitl.mavlink.gcs import open_gcs_endpoints
 from sitl.mavlink.heartbeat import Heartbeats
 from sitl.mavlink.lockstep import LockstepGate
 from sitl.mavlink.offboard import Offboard
@@ -49,7 +50,9 @@ class SitlServer:
     def __init__(self, mission, speed: float = 1.0, lockstep: bool = False,
                  offboard_port_base: int | None = None, local_port_base: int | None = None,
                  tlog_dir=None, signing_key: bytes | None = None, backend: str = "auto",
-                 busy_wait_s: float = 0.0, autopilot: str | None = None):
+                 busy_wait_s: float = 0.0, autopilot: str | None = None, gcs_port_base: int | None = None):
+        """``gcs_port_base``: where the ground-station links send from (default the
+        mission's ``sitl.gcs_port_base``; the links exist with ``sitl.gcs_link``)."""
         self.mission = mission
         spec = mission.spec.sitl
         self.speed = float(speed)
@@ -84,6 +87,10 @@ class SitlServer:
             spec.local_port_base if local_port_base is None else local_port_base,
             self._on_message, lambda ep, msg: self.telemetry.stamp_of(ep, msg), signing_key, link)
         self.transport.on_sent = self.gate.sent
+        if spec.gcs_link:
+            self.transport.add_gcs(open_gcs_endpoints(
+                mission.vehicle_ids, spec.bind_address, spec.gcs_port_base if gcs_port_base is None
+                else gcs_port_base, spec.gcs_remote_port, signing_key))
         self.endpoints = self.transport.endpoints
         self.telemetry = Telemetry(self)
         self.heartbeats = Heartbeats(self)
@@ -161,7 +168,7 @@ class SitlServer:
         if self.timing is not None:
             self.timing.on_tick(self.time_boot_ms, time.perf_counter())
         hb_due = self.tick % max(1, int(round(1.0 / self.dt_tick))) == 0
-        for ep in self.endpoints:
+        for ep in self.transport.all_endpoints:
             self.heartbeats.tick(ep, hb_due)
             self.telemetry.send_due(ep)
         self.transport.end_tick()
@@ -169,6 +176,7 @@ class SitlServer:
             while_waiting()
         if self.lockstep:
             self.gate.wait(self.transport, self.mission.vehicle_ids, self.t, self.heartbeats.wall)
+            self.transport.poll_gcs()
         else:
             self.transport.poll()
         outputs = []

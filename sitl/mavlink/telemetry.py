@@ -29,6 +29,7 @@ DEFAULT_STREAMS_HZ = {
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     mavlink.MAVLINK_MSG_ID_TIMESYNC: 1.0,
 }
+GCS_STREAM_MAX_HZ = 4.0
 STREAMABLE = set(DEFAULT_STREAMS_HZ) | {mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
                                         mavlink.MAVLINK_MSG_ID_HEARTBEAT}
 _SENSORS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -40,8 +41,8 @@ _SENSORS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STAT
 class Telemetry:
     def __init__(self, server):
         self.s = server
-        for ep in server.transport.endpoints:
-            ep.streams_hz = dict(DEFAULT_STREAMS_HZ)
+        for ep in server.transport.all_endpoints:  # a ground station watches at a few Hz at most
+            ep.streams_hz = {k: min(v, GCS_STREAM_MAX_HZ) if ep.gcs else v for k, v in DEFAULT_STREAMS_HZ.items()}
 
     def send_due(self, ep) -> None:
         """This tick's messages of every stream that is due."""

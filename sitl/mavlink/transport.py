@@ -53,6 +53,8 @@ class Endpoint:
     counters: LinkCounters = field(default_factory=LinkCounters)
     companion_seen_wall: float | None = None  # last companion heartbeat, monotonic wall time
     bundle: list | None = None  # (frame, stamp) of this tick's telemetry, sent as datagrams
+    gcs: bool = False  # a ground-station link (sitl.mavlink.gcs): no lockstep, no faults, no tlog
+    gcs_heard_t: float | None = None  # autopilot time of the last MAV_TYPE_GCS heartbeat on this link
 
 
 class DirectLink:
@@ -72,6 +74,9 @@ class DirectLink:
 
     def release(self, transport: Transport) -> None:
         """Deliver what is due at the start of a tick (nothing is ever held here)."""
+
+
+_DIRECT = DirectLink()
 
 
 def _is_good(msg) -> bool:
@@ -111,20 +116,37 @@ class Transport:
             for ep in self.endpoints:
                 enable_signing(ep.mav, signing_key, link_id=ep.index)
         self._by_sock = {ep.sock: ep for ep in self.endpoints}
+        self.gcs_endpoints: list[Endpoint] = []
+
+    def add_gcs(self, endpoints: list[Endpoint]) -> None:
+        """Ground-station links beside the vehicles' own (:mod:`sitl.mavlink.gcs`)."""
+        self.gcs_endpoints = list(endpoints)
+        self._by_sock.update({ep.sock: ep for ep in endpoints})
+
+    @property
+    def all_endpoints(self) -> list[Endpoint]:
+        return self.endpoints + self.gcs_endpoints
+
+    def links_of(self, i: int) -> list[Endpoint]:
+        """Vehicle i's endpoints: its own and its ground-station link."""
+        return [ep for ep in self.all_endpoints if ep.index == i]
+
+    def _link(self, ep: Endpoint):
+        return _DIRECT if ep.gcs else self.link
 
     def close(self) -> None:
-        for ep in self.endpoints:
+        for ep in self.all_endpoints:
             ep.sock.close()
 
     # -- out ----------------------------------------------------------------
     def begin_tick(self) -> None:
         """Collect this tick's frames per endpoint (sent by end_tick); release held frames."""
-        for ep in self.endpoints:
+        for ep in self.all_endpoints:
             ep.bundle = []
         self.link.release(self)
 
     def end_tick(self) -> None:
-        for ep in self.endpoints:
+        for ep in self.all_endpoints:
             frames, ep.bundle = ep.bundle, None
             start, size = 0, 0
             for k, (frame, _) in enumerate(frames):
@@ -137,16 +159,16 @@ class Transport:
 
     def send(self, ep: Endpoint, msg) -> None:
         """A message to the vehicle's peer, through the link."""
-        self.link.send(self, ep, msg.pack(ep.mav), self.stamp_of(ep, msg))
+        self._link(ep).send(self, ep, msg.pack(ep.mav), None if ep.gcs else self.stamp_of(ep, msg))
 
     def send_now(self, ep: Endpoint, msg) -> None:
         """A frame outside the tick's bundle and any delay (liveness while the clock stalls)."""
-        if self.link.send_now_allowed(ep):
+        if self._link(ep).send_now_allowed(ep):
             self.transmit(ep, msg.pack(ep.mav), None)
 
     def transmit(self, ep: Endpoint, frame: bytes, stamp) -> None:
         """The link lets ``frame`` go: into the tick's bundle, or out now."""
-        if self.on_frame is not None:
+        if self.on_frame is not None and not ep.gcs:
             self.on_frame(ep, frame)
         if ep.bundle is not None:
             ep.bundle.append((frame, stamp))
@@ -162,14 +184,18 @@ class Transport:
             ep.counters.tx_messages += count
         except OSError:
             return
-        if self.on_sent is not None:
+        if self.on_sent is not None and not ep.gcs:
             for stamp in stamps:
                 if stamp is not None:  # a state sample a companion answers
                     self.on_sent(ep, stamp)
 
     # -- in -----------------------------------------------------------------
     def poll(self) -> None:
-        for ep in self.endpoints:
+        for ep in self.all_endpoints:
+            self.drain(ep)
+
+    def poll_gcs(self) -> None:
+        for ep in self.gcs_endpoints:
             self.drain(ep)
 
     def wait_readable(self, endpoints, timeout_s: float) -> None:
@@ -192,7 +218,7 @@ class Transport:
                 continue
             if ep.mav.buf_len() > 0:  # a truncated frame at the end of the datagram
                 ep.counters.rx_bad += 1
-            self.link.receive(self, ep, addr, msgs)
+            self._link(ep).receive(self, ep, addr, msgs)
 
     def accept(self, ep: Endpoint, addr, msgs) -> list:
         """A datagram arrived through the link: its sender becomes the peer if it spoke
@@ -200,7 +226,7 @@ class Transport:
         good = [m for m in msgs if _is_good(m)]
         if good:
             ep.peer = addr
-            if self.on_frame is not None:
+            if self.on_frame is not None and not ep.gcs:
                 for m in good:
                     self.on_frame(ep, bytes(m.get_msgbuf()))
         return good
@@ -224,4 +250,4 @@ class Transport:
             now = time.monotonic()
             if now >= wall_target:
                 return
-            self.wait_readable(self.endpoints, min(wall_target - now, 0.05))
+            self.wait_readable(self.all_endpoints, min(wall_target - now, 0.05))

@@ -51,5 +51,9 @@ class Client:
                     raise
         raise AssertionError("unreachable")
 
+    def gcs_heartbeat(self):
+        """Say this client is a ground station: PX4 sends STATUSTEXT only to those."""
+        self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
+
     def close(self):
         self.conn.close()

@@ -81,9 +81,14 @@ def test_offboard_accepted_while_disarmed_but_arming_refused_without_a_stream(cl
     client.expect("HEARTBEAT", where=lambda m: (m.custom_mode >> 16) & 0xFF == 6)
     mark = len(client.msgs)
     assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
+    client.expect("HEARTBEAT", since=mark)
+    assert not [m for m in client.msgs[mark:] if m.get_type() == "STATUSTEXT"]  # no GCS heard: no text
+    client.gcs_heartbeat()
+    mark = len(client.msgs)
+    assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_TEMPORARILY_REJECTED
     chunks = [client.expect("STATUSTEXT", since=mark, where=lambda m, k=k: m.chunk_seq == k) for k in (0, 1)]
-    assert chunks[0].id == chunks[1].id != 0
-    assert "".join(c.text for c in chunks) == "Arming denied: Resolve system health failures first"
+    assert chunks[0].id == chunks[1].id != 0  # PX4 SIH: "...failures firs" + "t\t"
+    assert "".join(c.text for c in chunks) == "Arming denied: Resolve system health failures first\t"
     stream_setpoints(client, 0.6)
     assert client.command(mav.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mav.MAV_RESULT_ACCEPTED
 
@@ -180,10 +185,10 @@ def test_offboard_loss_lands_after_com_of_loss_t(sitl_thread, port_base):
         ap = server.autopilots[0]
         last = ap.setpoint.time
         mark = len(client.msgs)
-        # PX4's default COM_OBL_RC_ACT (Position) has no RC here: Land at once
-        hb = client.expect("HEARTBEAT", timeout_s=5, where=lambda m: m.custom_mode >> 24 == 6, since=mark)
-        assert hb.system_status == mav.MAV_STATE_CRITICAL  # armed in failsafe
-        assert ap.mode is Mode.LAND and ap.failsafe == "offboard"
+        # PX4's default COM_OBL_RC_ACT (Position) has no RC here: POSCTL shown, descending (PX4 SIH)
+        hb = client.expect("HEARTBEAT", timeout_s=5, where=lambda m: (m.custom_mode >> 16) & 0xFF == 3, since=mark)
+        assert hb.system_status == mav.MAV_STATE_CRITICAL and hb.base_mode == 209  # armed in failsafe
+        assert ap.mode is Mode.POSCTL and ap.failsafe == "offboard"
         # entered within the loss timeout (+ one control tick) of the last setpoint
         assert ap._mode_since - last == pytest.approx(1.0, abs=0.011)
         assert not [m for m in client.msgs[mark:] if m.get_type() == "STATUSTEXT"]  # PX4 says nothing
@@ -291,3 +296,32 @@ def test_a_ticks_telemetry_comes_in_one_datagram_of_whole_messages(sitl_thread, 
     assert all(msgs and all(m.get_type() != "BAD_DATA" for m in msgs) for msgs in per_datagram)
     assert max(len(msgs) for msgs in per_datagram) >= 2
     assert max(sum(len(m.get_msgbuf()) for m in msgs) for msgs in per_datagram) <= BUNDLE_MAX_BYTES
+
+
+def test_a_ground_station_link_per_vehicle_as_px4_sitl(sitl_thread, port_base):
+    """Vehicle i sends from gcs_port_base + i to gcs_remote_port with its own system id;
+    a GCS there watches and commands while the offboard link is the companion's."""
+    gcs_port, gcs_base = port_base + 20, port_base + 25
+    server = sitl_thread("paper_reconfiguration.yaml", gcs_link=True, gcs_port_base=gcs_base,
+                         gcs_remote_port=gcs_port)
+    gcs = Client(gcs_port)
+    try:
+        seen = wait_for(lambda: {m.get_srcSystem() for m in gcs.msgs if m.get_type() == "HEARTBEAT"}
+                        if len({m.get_srcSystem() for m in gcs.msgs if m.get_type() == "HEARTBEAT"}) == 4
+                        else None, 10, "four vehicles' heartbeats", poll=gcs.pump)
+        assert seen == {1, 2, 3, 4}
+        assert [ep.sock.getsockname()[1] for ep in server.transport.gcs_endpoints] == \
+            [gcs_base + i for i in range(4)]
+        gcs.expect("LOCAL_POSITION_NED", where=lambda m: m.get_srcSystem() == 3)
+        # command vehicle 2 through its own ground-station link (sent to its port)
+        mark = len(gcs.msgs)
+        cmd = gcs.conn.mav.command_long_encode(2, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, NAN, NAN, NAN,
+                                               NAN, NAN, NAN)
+        gcs.conn.port.sendto(cmd.pack(gcs.conn.mav), ("127.0.0.1", gcs_base + 1))
+        ack = gcs.expect("COMMAND_ACK", since=mark, where=lambda m: m.get_srcSystem() == 2)
+        assert ack.result == mav.MAV_RESULT_ACCEPTED
+        wait_for(lambda: server.autopilots[1].armed, 5, "vehicle 2 armed")
+        assert not any(ap.armed for k, ap in enumerate(server.autopilots) if k != 1)
+        assert server.transport.endpoints[1].counters.rx_commands == 0  # not through the offboard link
+    finally:
+        gcs.close()

@@ -35,7 +35,7 @@ def engaged(t=1.0):
 
 def test_starts_disarmed_in_hold_and_idles():
     ap = Autopilot()
-    assert not ap.armed and ap.mode is Mode.HOLD
+    assert not ap.armed and ap.mode is Mode.HOLD and ap.base_mode == 29  # as PX4 SIH
     assert ap.update(0.0, GROUND, True).kind == "idle"
     assert ap.landed_state() == mavlink.MAV_LANDED_STATE_ON_GROUND
 
@@ -127,8 +127,9 @@ def test_offboard_loss_lands_then_disarms_as_px4_without_rc():
     assert ap.mode is Mode.OFFBOARD and out.kind == "rates"
     t = last + p.offboard_loss_timeout_s + 0.01
     out = ap.update(t, AIR, False)
-    # COM_OBL_RC_ACT 0 (Position) needs RC: PX4 falls back to Land at once, no hold
-    assert ap.mode is Mode.LAND and ap.failsafe == "offboard" and out.climb_rate == -p.land_speed_m_s
+    # COM_OBL_RC_ACT 0 (Position) needs RC: PX4 SIH shows POSCTL (base_mode 209) and descends, no hold
+    assert ap.mode is Mode.POSCTL and ap.failsafe == "offboard" and out.climb_rate == -p.land_speed_m_s
+    assert ap.base_mode == 209
     assert ap.landed_state() == mavlink.MAV_LANDED_STATE_LANDING
     assert ap.system_status(t) == mavlink.MAV_STATE_CRITICAL
     msgs = ap.take_messages()
@@ -139,6 +140,9 @@ def test_offboard_loss_lands_then_disarms_as_px4_without_rc():
     assert ap.armed  # landed, but not long enough
     assert ap.update(t_ground + p.disarm_after_land_s, GROUND, True).kind == "idle"
     assert not ap.armed and texts(ap, wire_only=True) == ["Landing detected", "Disarmed by landing"]
+    # the failsafe clears with the disarm: PX4 is back in OFFBOARD, not ready without a stream
+    assert ap.mode is Mode.OFFBOARD and ap.base_mode == 1
+    assert ap.system_status(t_ground + 5.0) == mavlink.MAV_STATE_UNINIT
 
 
 @pytest.mark.parametrize("action, mode, armed", [(4, Mode.LAND, True), (5, Mode.HOLD, True),
