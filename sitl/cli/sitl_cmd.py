@@ -25,6 +25,12 @@ def add_parser(sub) -> None:
                         help="advance only when each connected companion has answered the latest telemetry")
     sitl.add_argument("--duration", type=float, default=None, metavar="S",
                       help="stop after S seconds of autopilot time (default: run until Ctrl-C)")
+    sitl.add_argument("--autopilot", choices=("px4", "ardupilot"), default=None,
+                      help="which autopilot the SITL behaves like (default: the mission's sitl.autopilot, "
+                           "else px4; a vehicle's own sitl.vehicles entry wins)")
+    sitl.add_argument("--gcs-port-base", type=int, default=None, metavar="PORT",
+                      help="ground-station links send from PORT+i to the mission's sitl.gcs_remote_port "
+                           "(default: sitl.gcs_port_base, 18570, like PX4 SITL)")
     sitl.add_argument("--port-base", type=int, default=None, metavar="PORT",
                       help="offboard ports PORT+i, sending from PORT+max(40, vehicles)+i "
                            "(default: the mission's sitl section, 14540 / 14580)")
@@ -49,15 +55,19 @@ def main(args) -> int:
                             offboard_port_base=args.port_base,
                             local_port_base=None if args.port_base is None else
                             args.port_base + local_port_offset(len(mission.vehicles)),
-                            signing_key=key)
+                            signing_key=key, autopilot=args.autopilot, gcs_port_base=args.gcs_port_base)
+    except MissionError as exc:
+        return bad(str(exc))
     except PortInUseError as exc:
         return bad(f"quadswarm sitl: {exc}")
     except OSError as exc:
         return bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")
     server.mission_t0 = 0.0  # standalone: faults are timed from boot
-    for ep, v in zip(server.endpoints, mission.vehicles):
-        print(f"{v.id}: system {ep.sysid}, MAVLink UDP {ep.sock.getsockname()[0]}:"
-              f"{ep.sock.getsockname()[1]} -> {ep.peer[0]}:{ep.peer[1]}", file=sys.stderr)
+    for ep, v, su in zip(server.endpoints, mission.vehicles, server.setups):
+        gcs = [g for g in server.transport.gcs_endpoints if g.index == ep.index]
+        extra = f"; ground station {gcs[0].sock.getsockname()[1]} -> {gcs[0].peer[1]}" if gcs else ""
+        print(f"{v.id}: {su.autopilot}, system {ep.sysid}, MAVLink UDP {ep.sock.getsockname()[0]}:"
+              f"{ep.sock.getsockname()[1]} -> {ep.peer[0]}:{ep.peer[1]}{extra}", file=sys.stderr)
     try:
         with sigterm_as_interrupt():
             server.run(args.duration)
