@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from real_sitl import _launch
+from real_sitl import MISSIONS, ROOT, _launch  # noqa: F401  (tests import MISSIONS from conftest)
 
 
 def pytest_collection_modifyitems(config, items):
