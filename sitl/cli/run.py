@@ -123,6 +123,7 @@ def main(args) -> int:
                 return EXIT_BAD_INPUT if isinstance(exc, PortInUseError) else EXIT_FAILED
             from sitl.vehicle import kernels
             extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
+                     "end_action": getattr(result, "end_action", None),
                      "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
     if result.stopped_by is not None:
         print(f"quadswarm run: {result.stopped_by}; the summary covers the flight until then",

@@ -21,6 +21,7 @@ from companion.model import displaced_point, displaced_point_velocity
 from sitl.autopilot.machine import Mode
 from sitl.mavlink.server import SitlServer
 from sitl.ports import ZENOH_PORT_OFFSET, check_free, embedded_zenoh_endpoints, local_port_offset
+from sitl.runner.end_action import await_end_action
 from sitl.runner.inproc import RunResult
 from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
 from sitl.vehicle.state import P, Q, ROTOR, TORQUE, THRUST, V, W, rotation_matrices
@@ -125,6 +126,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     stopped_by = None
     wall0 = time.perf_counter()
     wall_end = None
+    end_action = None
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
         procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
@@ -173,7 +175,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             if k == ticks:
                 record()
                 recorded = k
-                wall_end = time.perf_counter()  # shutting the companions down is not flight time
+                wall_end = time.perf_counter()  # the companions' end action is not flight time
+                alive = [p for i, p in enumerate(procs) if i not in crashed]
+                end_action = await_end_action(server, alive, [v for i, v in enumerate(ids) if i not in crashed],
+                                              spec.end_action, None if lockstep else speed)
                 break
             server.step(while_waiting=record)
             _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
@@ -202,6 +207,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted,
                        stopped_by)
     links = {vid: {"sitl": c} for vid, c in server.counters().items()}
+    result.end_action = end_action  # the companions' end action, reported in summary.json
     if report_dir is not None:
         import json
         for vid in ids:
