@@ -11,7 +11,7 @@ vehicles:
     start: [0.0, 0.0, 0.0]
     trajectory:
       type: circle
-      center: [0.0, 0.0, -3.0]
+      center: [-2.0, 0.0, -3.0]   # the circle starts right above the start: a climb, then the circle
       radius_m: 2.0
       angular_rate_rad_s: 0.25
 simulation:

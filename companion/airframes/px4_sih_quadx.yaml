@@ -20,8 +20,10 @@ thrust_coefficients_n_s2: [5.0e-6, 5.0e-6, 5.0e-6, 5.0e-6]   # 5 N at 1000 rad/s
 moment_coefficient_nm_s2: 1.0e-7         # 0.1 N m at 1000 rad/s
 rotor_speed_max_rad_s: 1000.0
 motor_time_constant_s: 0.05              # SIH_T_TAU
-# PX4's rate loop on this airframe (MC_*RATE_* defaults), as measured on the real SITL with
-# body-rate steps: roll and pitch follow with gain 1.01 and about 80 ms lag, yaw with gain
-# 0.78 and about 180 ms lag.
+# PX4's rate loop on this airframe (MC_*RATE_* defaults), identified on the real SITL with
+# +-0.5 rad/s body-rate pulses in offboard at 3 m (ident/px4_run_steps.json, first-order fit
+# with dead time, medians): roll gain 1.055, tau 0.053 s + dead time 0.012 s; pitch 1.042,
+# 0.056 + 0.014 s; yaw 0.927, 0.32 + 0.03 s. The lag below is tau + dead time. (An earlier,
+# coarser reading from flights: roll/pitch 1.01 and 80 ms, yaw 0.78 and 180 ms.)
 rate_loop:
-  px4: {lag_s: [0.08, 0.08, 0.18], gain: [1.01, 1.01, 0.78]}
+  px4: {lag_s: [0.065, 0.070, 0.35], gain: [1.055, 1.042, 0.927]}
