@@ -14,82 +14,20 @@ derives ArduCopter's personality from this machine.
 
 from __future__ import annotations
 
-import math
 from collections import deque
 from dataclasses import dataclass, field
-from enum import Enum
 
 import numpy as np
 
 from companion.link.mavlink_codec import mavlink
+from sitl.autopilot.types import (PX4_AUTO_LAND, PX4_AUTO_LOITER, PX4_AUTO_TAKEOFF, PX4_MAIN_AUTO,  # noqa: F401
+                                  PX4_MAIN_OFFBOARD, PX4_MAIN_POSCTL, Mode, Output, Setpoint, param_int)
 
 HEALTH_DENIED = "Arming denied: Resolve system health failures first"  # PX4 Commander.cpp
 
 FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in flight
 ON_GROUND_TARGET_M = 0.05  # a hold target this close to the ground keeps the rotors idle
 TAKEOFF_REACHED_M = 0.1  # Takeoff ends (-> Hold) this close below its target altitude
-
-# PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31.
-PX4_MAIN_POSCTL, PX4_MAIN_AUTO, PX4_MAIN_OFFBOARD = 3, 4, 6
-PX4_AUTO_TAKEOFF, PX4_AUTO_LOITER, PX4_AUTO_LAND = 2, 3, 6
-
-
-class Mode(Enum):
-    POSCTL = (PX4_MAIN_POSCTL, 0)  # only as the offboard-loss fallback: it needs RC, which there is none of
-    HOLD = (PX4_MAIN_AUTO, PX4_AUTO_LOITER)
-    TAKEOFF = (PX4_MAIN_AUTO, PX4_AUTO_TAKEOFF)
-    LAND = (PX4_MAIN_AUTO, PX4_AUTO_LAND)
-    OFFBOARD = (PX4_MAIN_OFFBOARD, 0)
-
-    @property
-    def custom_mode(self) -> int:
-        main, sub = self.value
-        return (main << 16) | (sub << 24)
-
-    @property
-    def label(self) -> str:
-        return {"HOLD": "Hold", "TAKEOFF": "Takeoff", "LAND": "Land", "OFFBOARD": "Offboard",
-                "POSCTL": "Position"}[self.name]
-
-    @property
-    def base_flags(self) -> int:
-        """HEARTBEAT base_mode flags PX4 derives from the control mode (besides armed, custom)."""
-        if self is Mode.OFFBOARD:
-            return 0
-        if self is Mode.POSCTL:  # seen on PX4 SIH after offboard loss: 209 armed = 128|64|16|1
-            return mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
-        return (mavlink.MAV_MODE_FLAG_AUTO_ENABLED | mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
-                | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED)  # 29 disarmed in Hold, as PX4 SIH
-
-    @classmethod
-    def from_px4(cls, main: int, sub: int):
-        for m in cls:
-            if m.value[0] == main and (m.value[1] == sub or main == PX4_MAIN_OFFBOARD):
-                return m
-        return None
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """An accepted SET_ATTITUDE_TARGET: body rates (rad/s) or an attitude, and thrust 0..1."""
-
-    time: float
-    rates: np.ndarray | None
-    attitude: np.ndarray | None  # quaternion [w, x, y, z] body -> NED
-    thrust: float
-
-
-@dataclass(frozen=True)
-class Output:
-    """What the vehicle should do now: ``idle`` (rotors stopped), ``rates``,
-    ``attitude`` (from the offboard setpoint) or ``position`` (hold/land/takeoff
-    around ``target`` NED with vertical speed ``climb_rate``, m/s, up positive)."""
-
-    kind: str
-    setpoint: Setpoint | None = None
-    target: np.ndarray | None = None
-    climb_rate: float = 0.0
-
 
 # COM_OBL_RC_ACT: 0 Position, 1 Altitude, 2 Manual (no RC here: each falls back to Land),
 # 3 Return (flown as Land here), 4 Land, 5 Hold, 6 Terminate, 7 Disarm.
@@ -105,18 +43,6 @@ class Params:
     takeoff_alt_m: float = 2.5  # MIS_TAKEOFF_ALT
     takeoff_speed_m_s: float = 1.0
     disarm_after_land_s: float = 2.0  # COM_DISARM_LAND
-
-
-def param_int(value, default=None):
-    """A command parameter that encodes an integer: NaN (MAVLink's "unused") gives
-    ``default``; out of the int32 range too."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        return default
-    if not math.isfinite(v) or abs(v) > 2 ** 31:
-        return default
-    return int(round(v))
 
 
 @dataclass
@@ -296,6 +222,14 @@ class Autopilot:
         return Output("position", target=self._target)
 
     AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_PX4
+
+    @property
+    def offboard(self) -> bool:
+        """Armed and flown by the offboard setpoints (PX4: OFFBOARD)."""
+        return self.armed and self.mode is Mode.OFFBOARD
+
+    def observe(self, attitude) -> None:
+        """The vehicle's attitude, for personalities that track it (ArduCopter)."""
     TEXT_NEEDS_GCS = True  # PX4 sends STATUSTEXT only on links where a GCS heartbeat is heard
     TEXT_END = "\t"  # PX4's texts end with the tab that separates them from their event arguments
 

@@ -46,7 +46,16 @@ def vehicle_setups(mission, autopilot: str | None = None) -> list[VehicleSetup]:
                 if value is not None:
                     return value
             return default
-        ap = pick("autopilot", None) if own is not None and own.autopilot is not None else None
-        ap = ap or autopilot or spec.autopilot or "px4"
+        ap = (own.autopilot if own is not None else None) or autopilot or spec.autopilot or "px4"
         out.append(VehicleSetup(ap, float(pick("ready_after_s", 0.0)), pick("estimator", EstimatorSpec())))
     return out
+
+
+def make_autopilot(setup: VehicleSetup, spec):
+    """The autopilot state machine of one vehicle's personality."""
+    from sitl.autopilot.ardupilot import ArduParams, ArduPilotAutopilot
+    from sitl.autopilot.machine import Autopilot, Params
+    if setup.autopilot == "ardupilot":
+        return ArduPilotAutopilot(ArduParams(ready_after_s=setup.ready_after_s))
+    return Autopilot(Params(offboard_loss_timeout_s=spec.offboard_loss_timeout_s,
+                            offboard_loss_action=spec.offboard_loss_action, ready_after_s=setup.ready_after_s))

@@ -56,15 +56,43 @@ def param_table(autopilots, rate_gains, airframe) -> dict:
     return table
 
 
+def ardupilot_table(ap, airframe) -> dict:
+    """ArduCopter's names for what its personality simulates (one vehicle)."""
+    prm = ap.params
+
+    def field(attr, scale=1.0, kind=float):
+        return (lambda: getattr(prm, attr) * scale, lambda v: setattr(prm, attr, kind(v / scale)))
+    return {
+        "GUID_OPTIONS": field("guid_options", kind=int),
+        "GUID_TIMEOUT": field("guid_timeout_s"),
+        "MOT_THST_HOVER": (lambda: airframe.hover_thrust_fraction, None),  # the truth of the simulated frame
+        "MOT_SPOOL_TIME": field("spool_time_s"),
+        "PILOT_SPEED_UP": field("pilot_speed_up_m_s", 100.0),  # cm/s
+        "PILOT_SPEED_DN": (lambda: 0.0, None),  # 0: PILOT_SPEED_UP
+        "LAND_SPEED": field("land_speed_m_s", 100.0),  # cm/s
+        "DISARM_DELAY": field("disarm_delay_s"),
+    }
+
+
+ARDUPILOT_INT_PARAMS = {"GUID_OPTIONS", "DISARM_DELAY"}  # ArduPilot sends integers as plain float values
+
+
 class Params:
     HANDLES = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET")
 
-    def __init__(self, server, table: dict):
+    def __init__(self, server, table: dict, tables: dict | None = None):
+        """``table`` for every vehicle, or ``tables[i]`` for vehicle i (a personality's own)."""
         self.s = server
-        self.table = table
-        self._names = list(table)
+        self._default = table
+        self._own = tables or {}
+
+    def _table(self, ep) -> dict:
+        return self._own.get(ep.index, self._default)
 
     def handle(self, ep, msg) -> None:
+        self.table = self._table(ep)
+        self._names = list(self.table)
+        self._ardupilot = ep.index in self._own
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST":
             for name in self._names:
@@ -80,7 +108,7 @@ class Params:
             return
         if kind == "PARAM_SET":
             value = float(msg.param_value)
-            if name in INT_PARAMS:
+            if name in INT_PARAMS and not self._ardupilot:
                 value = float(int_bytewise(value)) if msg.param_type == mavlink.MAV_PARAM_TYPE_INT32 \
                     else float(round(value)) if math.isfinite(value) else value
             setter = self.table[name][1]
@@ -91,7 +119,9 @@ class Params:
     def _send_value(self, ep, name: str) -> None:
         value = self.table[name][0]()
         kind = mavlink.MAV_PARAM_TYPE_REAL32
-        if name in INT_PARAMS:
+        if self._ardupilot and name in ARDUPILOT_INT_PARAMS:
+            kind = mavlink.MAV_PARAM_TYPE_INT32
+        elif name in INT_PARAMS:
             value, kind = float_bytewise(int(value)), mavlink.MAV_PARAM_TYPE_INT32
         self.s.transport.send(ep, mavlink.MAVLink_param_value_message(
             name.encode(), float(value), kind, len(self._names), self._names.index(name)))

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import time
 
-from sitl.autopilot.machine import Autopilot, Params
-from sitl.autopilot.setup import true_airframe, vehicle_setups
+from sitl.autopilot.setup import make_autopilot, true_airframe, vehicle_setups
 from companion.swarm_frame import Geodetic
 from sitl.mavlink.commands import Commands
 from sitl.mavlink.estimator import Estimator, local_origins
@@ -30,7 +29,7 @@ from sitl.mavlink.gcs import open_gcs_endpoints
 from sitl.mavlink.heartbeat import Heartbeats
 from sitl.mavlink.lockstep import LockstepGate
 from sitl.mavlink.offboard import Offboard
-from sitl.mavlink.params import Params as ParamService, param_table
+from sitl.mavlink.params import Params as ParamService, ardupilot_table, param_table
 from sitl.mavlink.telemetry import Telemetry
 from sitl.mavlink.timing import TickTiming
 from sitl.mavlink.tlog import TlogWriter
@@ -39,7 +38,7 @@ from sitl.ports import PortInUseError
 from sitl.testing.faults import FaultSchedule
 from sitl.testing.link_faults import FaultyLink, has_link_faults
 from sitl.vehicle.fleet import Fleet
-from sitl.vehicle.state import P
+from sitl.vehicle.state import P, Q
 
 __all__ = ["SitlServer", "TickTiming", "BUNDLE_MAX_BYTES", "PortInUseError"]
 
@@ -63,10 +62,9 @@ class SitlServer:
         self.fleet = Fleet(mission, backend, self.airframe)
         self.dt_tick = self.fleet.dt_tick
         self.max_thrust = self.fleet.max_thrust
-        self.autopilots = [Autopilot(Params(offboard_loss_timeout_s=spec.offboard_loss_timeout_s,
-                                            offboard_loss_action=spec.offboard_loss_action,
-                                            ready_after_s=su.ready_after_s))
-                           for su in self.setups]
+        self.autopilots = [make_autopilot(su, spec) for su in self.setups]
+        for i, ap in enumerate(self.autopilots):
+            self.fleet.attitude_p[i] = getattr(ap, "ATTITUDE_P", self.fleet.attitude_p[i])
         self.home = (spec.home_lat_deg, spec.home_lon_deg, spec.home_alt_m)
         self.home_geodetic = Geodetic(*self.home)
         # each vehicle's EKF origin and its NED position in the home plane (zero: one shared frame)
@@ -94,8 +92,11 @@ class SitlServer:
         self.endpoints = self.transport.endpoints
         self.telemetry = Telemetry(self)
         self.heartbeats = Heartbeats(self)
-        self.params = ParamService(self, param_table(self.autopilots, self.fleet.rate_loop.gains, self.airframe))
-        services = (self.heartbeats, Commands(self), self.params, Offboard(self))
+        px4 = [ap for ap, su in zip(self.autopilots, self.setups) if su.autopilot == "px4"] or self.autopilots
+        self.params = ParamService(self, param_table(px4, self.fleet.rate_loop.gains, self.airframe),
+                                   {i: ardupilot_table(ap, self.airframe) for i, (ap, su)
+                                    in enumerate(zip(self.autopilots, self.setups)) if su.autopilot == "ardupilot"})
+        services = (self.heartbeats, Commands(self), self.params, Offboard(self), self.telemetry)
         self._handlers = {kind: svc.handle for svc in services for kind in svc.HANDLES}
         self.tlog = None
         if tlog_dir is not None:
@@ -181,6 +182,7 @@ class SitlServer:
             self.transport.poll()
         outputs = []
         for i, ap in enumerate(self.autopilots):
+            ap.observe(self.x[i, Q])
             outputs.append(ap.update(self.t, self.x[i, P], self.fleet.landed(i)))
             self.heartbeats.flush_statustext(i)
         tm = self.mission_t

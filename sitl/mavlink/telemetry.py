@@ -38,11 +38,39 @@ _SENSORS_PRESENT = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STAT
                     | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS)
 
 
+# ArduPilot's REQUEST_DATA_STREAM groups (GCS_MAVLink streams), as far as this SITL has the messages
+_M = mavlink
+DATA_STREAMS = {
+    _M.MAV_DATA_STREAM_RAW_SENSORS: [_M.MAVLINK_MSG_ID_HIGHRES_IMU],
+    _M.MAV_DATA_STREAM_EXTENDED_STATUS: [_M.MAVLINK_MSG_ID_SYS_STATUS, _M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                                         _M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN],
+    _M.MAV_DATA_STREAM_POSITION: [_M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, _M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT],
+    _M.MAV_DATA_STREAM_EXTRA1: [_M.MAVLINK_MSG_ID_ATTITUDE, _M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION],
+    _M.MAV_DATA_STREAM_EXTRA3: [_M.MAVLINK_MSG_ID_HOME_POSITION, _M.MAVLINK_MSG_ID_SYSTEM_TIME],
+}
+DATA_STREAMS[_M.MAV_DATA_STREAM_ALL] = [m for ids in DATA_STREAMS.values() for m in ids]
+
+
 class Telemetry:
     def __init__(self, server):
         self.s = server
         for ep in server.transport.all_endpoints:  # a ground station watches at a few Hz at most
             ep.streams_hz = {k: min(v, GCS_STREAM_MAX_HZ) if ep.gcs else v for k, v in DEFAULT_STREAMS_HZ.items()}
+            if getattr(server.autopilots[ep.index], "STREAMS_ON_REQUEST", False):
+                ep.streams_hz = {}  # ArduPilot: nothing but HEARTBEAT until asked
+
+    HANDLES = ("REQUEST_DATA_STREAM",)
+
+    def handle(self, ep, msg) -> None:
+        """REQUEST_DATA_STREAM (ArduPilot's stream groups): start or stop a group at a rate."""
+        ids = DATA_STREAMS.get(msg.req_stream_id)
+        if ids is None:
+            ep.counters.rx_ignored += 1
+            return
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for mid in ids:
+            ep.streams_hz[mid] = hz
+            ep.next_due.pop(mid, None)
 
     def send_due(self, ep) -> None:
         """This tick's messages of every stream that is due."""
@@ -110,6 +138,9 @@ def _attitude_quaternion(s, ep):
 
 
 def _local_position(s, ep):
+    ap = s.autopilots[ep.index]
+    if getattr(ap, "POSITION_NEEDS_ORIGIN", False) and not ap.ready(s.t):
+        return None
     x = s.x_meas[ep.index]
     return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *(x[P] - s.origin_ned[ep.index]),
                                                       *ned_velocity(x))

@@ -9,17 +9,19 @@ from __future__ import annotations
 
 import time
 
-from sitl.autopilot.machine import Mode
 
 END_ACTION_DEADLINE_S = 90.0  # autopilot seconds: Land from 20 m at 0.7 m/s, the disarm, and margin
 END_ACTION_WALL_S = 60.0  # and never longer than this in wall time
 END_ACTION_SPEED = 8.0  # times real time, after a lockstep run (free-run: the run's own speed)
 
 
+HOLDS = ("HOLD", "BRAKE", "GUIDED")  # PX4's AUTO.LOITER; ArduCopter's BRAKE or GUIDED
+
+
 def _done(ap, action: str) -> bool:
     if action == "land":
         return not ap.armed
-    return ap.armed and ap.mode is Mode.HOLD or not ap.armed
+    return not ap.armed or ap.mode.name in HOLDS
 
 
 def await_end_action(server, procs, ids, action: str, speed: float | None) -> dict:

@@ -18,7 +18,6 @@ import time
 import numpy as np
 
 from companion.model import displaced_point, displaced_point_velocity
-from sitl.autopilot.machine import Mode
 from sitl.mavlink.server import SitlServer
 from sitl.ports import ZENOH_PORT_OFFSET, check_free, embedded_zenoh_endpoints, local_port_offset
 from sitl.runner.end_action import await_end_action
@@ -53,13 +52,15 @@ def _check_ports(mission, offboard_base: int, zenoh_base: int) -> None:
 
 
 def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int,
-           log_dir=None, busy_wait_s: float = 0.0):
+           log_dir=None, busy_wait_s: float = 0.0, autopilot: str = "px4"):
     spec = mission.spec
     vid = mission.vehicles[index].id
     cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
            "--mavlink", f"udpin:{spec.sitl.bind_address}:{port}"]
     if lockstep:
         cmd.append("--lockstep")
+    if autopilot != "px4":
+        cmd += ["--autopilot", autopilot]
     if busy_wait_s > 0:
         cmd += ["--busy-wait", f"{busy_wait_s:g}"]
     if report is not None:
@@ -130,7 +131,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
         procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
-                        busy)
+                        busy, server.setups[i].autopilot)
                  for i in range(len(ids))]
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
@@ -139,7 +140,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 raise RunError(f"companions did not connect within {CONNECT_TIMEOUT_S:g} s")
             server.serve_until(time.monotonic() + 0.05)
         deadline = time.monotonic() + ENGAGE_TIMEOUT_S
-        while not all(ap.armed and ap.mode is Mode.OFFBOARD for ap in server.autopilots):
+        while not all(ap.offboard for ap in server.autopilots):
             _check_children(procs, ids)
             if time.monotonic() > deadline:
                 raise RunError(f"vehicles did not arm in OFFBOARD within {ENGAGE_TIMEOUT_S:g} s")
@@ -235,7 +236,7 @@ def _record_state(server, rec, k, delta, mission, t_mission) -> None:
 def _record_setpoints(server, rec, k) -> None:
     for i, ap in enumerate(server.autopilots):
         sp = ap.setpoint
-        if sp is not None and ap.armed and ap.mode is Mode.OFFBOARD:
+        if sp is not None and ap.offboard:
             rec["thrust_cmd"][k, i] = sp.thrust * server.max_thrust
             rec["thrust_sp"][k, i] = sp.thrust
             if sp.rates is not None:

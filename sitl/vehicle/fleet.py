@@ -10,12 +10,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from companion.frames import quat_to_rotation
+from companion.frames import GRAVITY, quat_to_rotation
 from sitl.vehicle.inner_loop import InnerLoop
 from sitl.vehicle.position_control import PositionControl, attitude_rates
 from sitl.vehicle.state import P, V, initial_state, landed, rotation_matrices
 
 OFFBOARD_ATTITUDE_P = 6.0  # 1/s, the attitude loop under offboard attitude setpoints
+CLIMB_P = 4.0  # 1/s, the climb-rate loop of an attitude target with a climb-rate thrust (ArduCopter)
 
 
 class Fleet:
@@ -31,8 +32,16 @@ class Fleet:
         self.mixer, self.rate_loop = self.inner.mixer, self.inner.rate_loop
         self.max_thrust = af.max_total_thrust
         self.position = PositionControl(self.n, af.hover_thrust_fraction)
+        self.hover = af.hover_thrust_fraction
+        self.attitude_p = np.full(self.n, OFFBOARD_ATTITUDE_P)  # per vehicle: ArduCopter's ATC_ANG_*_P 4.5
         self.x = initial_state([v.start for v in mission.vehicles], [v.start_heading for v in mission.vehicles])
         self.last_wrench = np.zeros((self.n, 4))  # [T, tau] of the last physics step
+
+    def _climb_thrust(self, i: int, R, climb_rate: float) -> float:
+        """Normalised thrust for a climb rate (m/s up): P on the vertical speed, tilt-compensated."""
+        vz_up = -(R @ self.x[i, V])[2]
+        acc = CLIMB_P * (climb_rate - vz_up)
+        return float(np.clip(self.hover * (1.0 + acc / GRAVITY) / max(R[2, 2], 0.5), 0.0, 1.0))
 
     def landed(self, i: int) -> bool:
         return landed(self.x[i])
@@ -45,11 +54,19 @@ class Fleet:
         thrust = np.zeros(n)
         kinds = [o.kind for o in outputs]
         for i, kind in enumerate(kinds):
-            if kind in ("rates", "attitude"):
+            if kind == "rates":
                 sp = outputs[i].setpoint
                 thrust[i] = sp.thrust * self.max_thrust
-                rate_sp[i] = sp.rates if sp.rates is not None else attitude_rates(
-                    R[i:i + 1], quat_to_rotation(sp.attitude)[None], OFFBOARD_ATTITUDE_P)[0]
+                rate_sp[i] = sp.rates
+            elif kind == "attitude":  # an attitude target, with feed-forward rates where given
+                out = outputs[i]
+                sp = out.setpoint
+                rate_sp[i] = attitude_rates(R[i:i + 1], quat_to_rotation(sp.attitude)[None],
+                                            self.attitude_p[i])[0]
+                if sp.rates is not None:
+                    rate_sp[i] += sp.rates
+                thrust[i] = (self._climb_thrust(i, R[i], out.climb_rate) if out.thrust_is_climb
+                             else sp.thrust) * self.max_thrust
         pos_rows = [i for i, k in enumerate(kinds) if k == "position"]
         if pos_rows:
             x = self.x[pos_rows]

@@ -38,6 +38,8 @@ def sitl_thread(port_base):
         off unless asked for: parallel runs would share its ports)."""
         data = yaml.safe_load((MISSIONS / mission_name).read_text())
         data["sitl"] = {**data.get("sitl", {}), "gcs_link": False, **sitl}
+        if autopilot == "ardupilot":  # the airframe ArduCopter's SITL flies
+            data["sitl"].setdefault("airframe", {"name": "arducopter_sitl_quad"})
         mission = parse_mission(data, mission_name, MISSIONS)
         server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=port_base,
                             local_port_base=port_base + 40, autopilot=autopilot)

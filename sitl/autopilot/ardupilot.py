@@ -1,0 +1,224 @@
+"""ArduCopter's personality over the same machine (:mod:`sitl.autopilot.machine`), with
+ArduCopter 4.7's numbers as measured on its SITL and read in its source:
+
+- modes by number (custom_mode): STABILIZE 0, GUIDED 4, LOITER 5, LAND 9, BRAKE 17,
+  GUIDED_NOGPS 20; HEARTBEAT autopilot ARDUPILOTMEGA;
+- SET_ATTITUDE_TARGET acts in GUIDED and GUIDED_NOGPS. Body rates are integrated into
+  an attitude target (``input_rate_bf_roll_pitch_yaw_rads``), which is relaxed to the
+  vehicle's attitude only until the motors spool up: after that it winds up even on
+  the ground (33-52 deg at take-off on the real SITL);
+- GUID_OPTIONS bit 3 (8) clear: thrust is a climb-rate request, 0.5 holds, 1 climbs at
+  PILOT_SPEED_UP (2.5 m/s), 0 descends at it (PILOT_SPEED_DN 0); set: thrust;
+- ARMING_DELAY_SEC (2 s, compile-time) then MOT_SPOOL_TIME (0.5 s): thrust ignored;
+- GUID_TIMEOUT (3 s) without a setpoint: level, climb rate 0 (it then drifts);
+- LOITER takes its climb rate from RC3, 1000 in SITL: it descends at 2.5 m/s, lands,
+  disarms after DISARM_DELAY (10 s); BRAKE and GUIDED hold where they are; LAND
+  descends at LAND_SPEED (0.5 m/s) and disarms on touchdown;
+- not ready before its EKF origin (``ready_after_s``); STATUSTEXT to every link.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from companion.link.mavlink_codec import mavlink
+from sitl.autopilot.machine import Autopilot, Output, Params, Setpoint, param_int
+
+ARMING_DELAY_S = 2.0  # ArduCopter/config.h ARMING_DELAY_SEC (not a parameter)
+ANGLE_P = 4.5  # ATC_ANG_RLL_P / _PIT_P / _YAW_P, 1/s
+
+
+class ArduMode(Enum):
+    STABILIZE = 0
+    GUIDED = 4
+    LOITER = 5
+    LAND = 9
+    BRAKE = 17
+    GUIDED_NOGPS = 20
+
+    @property
+    def label(self) -> str:
+        return self.name
+
+    @property
+    def custom_mode(self) -> int:
+        return self.value
+
+
+@dataclass
+class ArduParams(Params):
+    guid_options: int = 0  # GUID_OPTIONS: bit 3 (8) = thrust is thrust
+    guid_timeout_s: float = 3.0  # GUID_TIMEOUT
+    spool_time_s: float = 0.5  # MOT_SPOOL_TIME
+    pilot_speed_up_m_s: float = 2.5  # PILOT_SPEED_UP 250 cm/s
+    land_speed_m_s: float = 0.5  # LAND_SPEED 50 cm/s
+    disarm_delay_s: float = 10.0  # DISARM_DELAY
+    rc3_pwm: float = 1000.0  # the SITL's throttle stick: low
+
+
+def quat_multiply(a, b) -> np.ndarray:
+    """Hamilton product a * b ([w, x, y, z])."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+def quat_normalize(q) -> np.ndarray:
+    return np.asarray(q, float) / np.linalg.norm(q)
+
+
+def quat_from_rotvec(v) -> np.ndarray:
+    v = np.asarray(v, float)
+    angle = float(np.linalg.norm(v))
+    if angle < 1e-12:
+        return np.array([1.0, 0.5 * v[0], 0.5 * v[1], 0.5 * v[2]])
+    axis = v / angle
+    return np.concatenate([[np.cos(angle / 2)], np.sin(angle / 2) * axis])
+
+
+@dataclass
+class ArduPilotAutopilot(Autopilot):
+    params: ArduParams = field(default_factory=ArduParams)
+    mode: ArduMode = ArduMode.STABILIZE
+    _armed_at: float = 0.0
+    _att_target: np.ndarray | None = None
+    _attitude: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    _last_t: float | None = None
+
+    AUTOPILOT_TYPE = mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+    TEXT_NEEDS_GCS = False
+    TEXT_END = ""
+    ATTITUDE_P = ANGLE_P
+    STREAMS_ON_REQUEST = True  # only HEARTBEAT until a client asks (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM)
+    POSITION_NEEDS_ORIGIN = True  # LOCAL_POSITION_NED only once the EKF origin is set
+
+    @property
+    def offboard(self) -> bool:
+        return self.armed and self.mode in (ArduMode.GUIDED, ArduMode.GUIDED_NOGPS)
+
+    @property
+    def custom_mode(self) -> int:
+        return self.mode.value
+
+    @property
+    def base_mode(self) -> int:
+        guided = mavlink.MAV_MODE_FLAG_GUIDED_ENABLED if self.mode in (ArduMode.GUIDED, ArduMode.GUIDED_NOGPS) else 0
+        return (mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED | guided
+                | mavlink.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+                | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0))
+
+    def system_status(self, t: float) -> int:
+        if self.armed:
+            return mavlink.MAV_STATE_ACTIVE
+        return mavlink.MAV_STATE_STANDBY if self.ready(t) else mavlink.MAV_STATE_BOOT
+
+    def command(self, t: float, cmd: int, p: list[float], position: np.ndarray) -> int:
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            number = param_int(p[1])
+            try:
+                mode = ArduMode(number)
+            except ValueError:
+                return mavlink.MAV_RESULT_UNSUPPORTED if number is not None else mavlink.MAV_RESULT_DENIED
+            return self.set_mode(t, mode, position)
+        if cmd == mavlink.MAV_CMD_NAV_LAND:
+            return self.set_mode(t, ArduMode.LAND, position)
+        if cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            return mavlink.MAV_RESULT_UNSUPPORTED  # a GUIDED take-off is not simulated
+        return super().command(t, cmd, p, position)
+
+    def set_mode(self, t: float, mode, position: np.ndarray, reason: str = "") -> int:
+        if mode in (ArduMode.GUIDED, ArduMode.LOITER, ArduMode.BRAKE) and not self.ready(t):
+            return mavlink.MAV_RESULT_FAILED  # these need a position estimate
+        if mode is self.mode:
+            return mavlink.MAV_RESULT_ACCEPTED
+        self.mode, self._mode_since = mode, t
+        self._target = np.array(position, float)
+        self._att_target = None
+        self._say(mavlink.MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}", wire=False)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def _arm(self, t: float, arm: bool, force: bool, position) -> int:
+        if arm and not self.armed:
+            if not self.ready(t) and self.mode is not ArduMode.GUIDED_NOGPS and not force:
+                self._say(mavlink.MAV_SEVERITY_CRITICAL, "PreArm: Need Position Estimate")
+                return mavlink.MAV_RESULT_FAILED
+            self.armed, self._armed_at = True, t
+            self._target = np.array(position, float)
+            self._say(mavlink.MAV_SEVERITY_INFO, "Arming motors")
+            return mavlink.MAV_RESULT_ACCEPTED
+        if not arm and self.armed:
+            if not self.landed and not force:
+                return mavlink.MAV_RESULT_FAILED
+            self._disarm("Disarming motors")
+            return mavlink.MAV_RESULT_ACCEPTED
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    # -- the loop ---------------------------------------------------------
+    def observe(self, attitude) -> None:
+        """The vehicle's attitude (the attitude target relaxes to it before spool-up)."""
+        self._attitude = np.asarray(attitude, float)
+
+    def _guided_nogps(self, t: float, dt: float) -> Output:
+        p = self.params
+        spooled = t - self._armed_at >= ARMING_DELAY_S + p.spool_time_s
+        if self._att_target is None or (self.landed and not spooled):
+            self._att_target = self._attitude.copy()  # relaxed only until spooled up
+        sp = self.setpoint
+        if sp is None or t - sp.time > p.guid_timeout_s:  # level, hold the climb rate at 0
+            q = self._att_target
+            yaw = np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+            self._att_target = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+            level = Setpoint(t, np.zeros(3), self._att_target, 0.5)
+            return Output("attitude", level, climb_rate=0.0, thrust_is_climb=True)
+        ff = sp.rates if sp.rates is not None else np.zeros(3)
+        if sp.rates is not None:
+            self._att_target = quat_normalize(quat_multiply(self._att_target, quat_from_rotvec(ff * dt)))
+        else:
+            self._att_target = np.asarray(sp.attitude, float)
+        if not spooled:
+            return Output("idle")
+        thrust_is_thrust = bool(p.guid_options & 8)
+        climb = (sp.thrust - 0.5) * 2.0 * p.pilot_speed_up_m_s
+        return Output("attitude", Setpoint(t, ff, self._att_target, sp.thrust),
+                      climb_rate=0.0 if thrust_is_thrust else climb, thrust_is_climb=not thrust_is_thrust)
+
+    def update(self, t: float, position: np.ndarray, landed: bool) -> Output:
+        dt = t - self._last_t if self._last_t is not None else 0.0
+        self._last_t = t
+        self.landed = landed
+        self._landed_since = (t if self._landed_since is None else self._landed_since) if landed else None
+        if not self.armed:
+            return Output("idle")
+        p = self.params
+        on_ground_s = 0.0 if self._landed_since is None else t - self._landed_since
+        if self.mode is ArduMode.GUIDED_NOGPS:
+            return self._guided_nogps(t, dt)
+        if t - self._armed_at < ARMING_DELAY_S + p.spool_time_s:
+            return Output("idle")
+        if self.mode is ArduMode.LAND:
+            if landed:
+                self._disarm("Disarming motors")
+                return Output("idle")
+            return Output("position", target=np.array([*self._target[:2], position[2]]),
+                          climb_rate=-p.land_speed_m_s)
+        if self.mode is ArduMode.LOITER:
+            throttle = (p.rc3_pwm - 1500.0) / 500.0  # -1 .. 1 about the stick's centre
+            if landed and on_ground_s >= p.disarm_delay_s:
+                self._disarm("Disarming motors")
+                return Output("idle")
+            if landed:
+                return Output("idle")
+            return Output("position", target=np.array([*self._target[:2], position[2]]),
+                          climb_rate=throttle * p.pilot_speed_up_m_s)
+        if self.mode is ArduMode.STABILIZE or (landed and self._target[2] >= -0.05):
+            return Output("idle")
+        return Output("position", target=self._target)  # GUIDED without setpoints, BRAKE: hold
+
+    def landed_state(self) -> int:
+        if self.landed:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        return mavlink.MAV_LANDED_STATE_LANDING if self.mode is ArduMode.LAND else mavlink.MAV_LANDED_STATE_IN_AIR
