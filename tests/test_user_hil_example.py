@@ -52,9 +52,9 @@ def test_my_companion_rides_out_a_bad_link(sitl, companion, mavlink_link, wait_f
     wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
     wait_for(lambda: sim.server.x[0, 2] < -2.5, 30, "the climb")
     assert proxy.counters.dropped > 10 and proxy.counters.duplicated > 0
-    proxy.blackout(1.5)  # longer than COM_OF_LOSS_T = 0.5 s: the autopilot fails safe
+    proxy.blackout(1.5)  # longer than COM_OF_LOSS_T = 1.0 s: the autopilot fails safe
     wait_for(lambda: ap.failsafe == "offboard", 5, "the offboard-loss failsafe")
-    assert ap.mode.name in ("HOLD", "LAND")
+    assert ap.mode.name in ("POSCTL", "HOLD", "LAND")  # PX4 without RC: POSCTL, descending
 
 
 def test_companion_keeps_flying_through_garbage_on_its_port(sitl, companion, wait_for):

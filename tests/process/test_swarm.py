@@ -216,10 +216,10 @@ def test_killed_companion_triggers_the_offboard_failsafe(tmp_path):
         stack.procs[0].send_signal(signal.SIGKILL)
         ap = stack.server.autopilots[0]
         wait_for(lambda: ap.failsafe == "offboard", 10, "the failsafe")
-        assert ap.mode is Mode.HOLD
+        assert ap.mode is Mode.POSCTL  # PX4 without RC: POSCTL shown, a level descent
         loss = ap._mode_since - ap.setpoint.time
         assert loss == pytest.approx(ap.params.offboard_loss_timeout_s, abs=0.011)
-        wait_for(lambda: ap.mode is Mode.LAND, 20, "the failsafe landing")
+        wait_for(lambda: not ap.armed, 60, "landed and disarmed")
     finally:
         stack.close()
 
