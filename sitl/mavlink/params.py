@@ -53,6 +53,9 @@ def param_table(autopilots, rate_gains, airframe) -> dict:
         table[f"MC_{axis}RATE_I"] = gain(rate_gains.i, k)
         table[f"MC_{axis}RATE_D"] = gain(rate_gains.d, k)
         table[f"MC_{axis}RATE_FF"] = gain(rate_gains.ff, k)
+        if hasattr(rate_gains, "k"):  # PX4's RateControl structure (sitl.vehicle.px4_rate_control)
+            table[f"MC_{axis}RATE_K"] = gain(rate_gains.k, k)
+            table[f"MC_{axis[0]}R_INT_LIM"] = gain(rate_gains.int_lim, k)  # MC_RR_, MC_PR_, MC_YR_INT_LIM
     return table
 
 

@@ -59,7 +59,7 @@ class SitlServer:
         self.n = len(mission.vehicles)
         self.airframe = true_airframe(mission)  # what is simulated; mission.airframe is the belief
         self.setups = vehicle_setups(mission, autopilot)
-        self.fleet = Fleet(mission, backend, self.airframe)
+        self.fleet = Fleet(mission, backend, self.airframe, [su.autopilot for su in self.setups])
         self.dt_tick = self.fleet.dt_tick
         self.max_thrust = self.fleet.max_thrust
         self.autopilots = [make_autopilot(su, spec) for su in self.setups]

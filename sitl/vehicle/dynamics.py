@@ -38,7 +38,9 @@ class QuadrotorDynamics:
     """
 
     def __init__(self, airframe: Airframe, dt: float, motor_lag: bool = False,
-                 ground: bool = True, gravity: float = GRAVITY):
+                 ground: bool = True, gravity: float = GRAVITY, angular_damping=None):
+        """``angular_damping`` (3,), 1/s: omega_dot -= it * omega (PX4 SIH's KDW over J;
+        None: none, the paper's model)."""
         if not dt > 0:
             raise ValueError("dt must be positive")
         self.airframe = airframe
@@ -58,7 +60,8 @@ class QuadrotorDynamics:
         h = dt / self.lag_substeps
         self._lag_half = float(np.exp(-0.5 * h * self._inv_tau_m))  # exact first-order lag
         self._lag_full = float(np.exp(-h * self._inv_tau_m))
-        self._field = _PolynomialField(airframe, self.gravity)
+        self.angular_damping = np.zeros(3) if angular_damping is None else np.asarray(angular_damping, float)
+        self._field = _PolynomialField(airframe, self.gravity, self.angular_damping)
 
     # -- the model -------------------------------------------------------
     def wrench(self, rotor_speeds: np.ndarray, efficiency=None) -> np.ndarray:
@@ -165,7 +168,7 @@ class _PolynomialField:
     monomials with coefficients built here from R(q), G(q) and S(omega).
     """
 
-    def __init__(self, airframe: Airframe, gravity: float):
+    def __init__(self, airframe: Airframe, gravity: float, angular_damping=None):
         ns = 11  # v(3), q(4), omega(3), 1
         iv, iq, iw, one = 0, 3, 7, 10
         c2 = np.zeros((ns, ns, STATE_SIZE))
@@ -186,6 +189,8 @@ class _PolynomialField:
                     c2[iw + k, iw + j, W.start + i] -= Jinv[i] * s * J[j]  # - J^-1 omega x J omega
         for i in range(3):
             c2[iv + i, one, V.start + i] -= D[i]  # - D v
+            if angular_damping is not None and angular_damping[i]:
+                c2[iw + i, one, W.start + i] -= angular_damping[i]  # SIH's angular damper
         for a in range(4):
             for r in range(4):
                 for c in range(3):

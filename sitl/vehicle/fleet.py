@@ -13,6 +13,7 @@ import numpy as np
 from companion.frames import GRAVITY, quat_to_rotation
 from sitl.vehicle.inner_loop import InnerLoop
 from sitl.vehicle.position_control import PositionControl, attitude_rates
+from sitl.vehicle.px4_rate_control import angular_damping, px4_rate_params
 from sitl.vehicle.state import P, V, initial_state, landed, rotation_matrices
 
 OFFBOARD_ATTITUDE_P = 6.0  # 1/s, the attitude loop under offboard attitude setpoints
@@ -20,15 +21,17 @@ CLIMB_P = 4.0  # 1/s, the climb-rate loop of an attitude target with a climb-rat
 
 
 class Fleet:
-    def __init__(self, mission, backend: str = "auto", airframe=None):
-        """``airframe``: the one simulated (the truth), by default the mission's."""
+    def __init__(self, mission, backend: str = "auto", airframe=None, autopilots=("px4",)):
+        """``airframe``: the one simulated (the truth), by default the mission's; ``autopilots``:
+        the personalities flown (px4 on an airframe PX4 has tuned: PX4's rate controller)."""
         sim = mission.spec.simulation
         af = mission.airframe if airframe is None else airframe
         self.n = len(mission.vehicles)
         self.dt_tick = 1.0 / sim.control_rate_hz
         substeps = int(round(sim.physics_rate_hz / sim.control_rate_hz))
         self.inner = InnerLoop(af, 1.0 / sim.physics_rate_hz, substeps, self.n, motor_lag=sim.motor_lag,
-                               backend=backend)
+                               gains=px4_rate_params(af, autopilots), backend=backend,
+                               angular_damping=angular_damping(af))
         self.mixer, self.rate_loop = self.inner.mixer, self.inner.rate_loop
         self.max_thrust = af.max_total_thrust
         self.position = PositionControl(self.n, af.hover_thrust_fraction)

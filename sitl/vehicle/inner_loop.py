@@ -15,15 +15,19 @@ from companion.model import Airframe
 from sitl.vehicle import kernels
 from sitl.vehicle.dynamics import QuadrotorDynamics
 from sitl.vehicle.mixer import Mixer
+from sitl.vehicle.px4_rate_control import Px4RateControl, Px4RateParams
 from sitl.vehicle.rate_loop import RateLoop, RateLoopGains
-from sitl.vehicle.state import QW, STATE_SIZE, W
+from sitl.vehicle.state import QW, STATE_SIZE, W, Z
 
 BACKENDS = ("auto", "numpy", "compiled", "python")
 
 
 class InnerLoop:
     def __init__(self, airframe: Airframe, dt: float, substeps: int, n: int, motor_lag: bool = False,
-                 gains: RateLoopGains | None = None, backend: str = "auto"):
+                 gains: RateLoopGains | Px4RateParams | None = None, backend: str = "auto",
+                 angular_damping=None):
+        """``gains``: the physical PID's (default) or PX4's parameters (:class:`Px4RateParams`,
+        PX4's RateControl structure); ``angular_damping`` (3,) 1/s, see QuadrotorDynamics."""
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, not {backend!r}")
         if backend == "compiled" and kernels.rate_mode_tick_compiled is None:
@@ -35,14 +39,16 @@ class InnerLoop:
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.n = n
-        self.dyn = QuadrotorDynamics(airframe, dt, motor_lag=motor_lag)
+        self.dyn = QuadrotorDynamics(airframe, dt, motor_lag=motor_lag, angular_damping=angular_damping)
         self.mixer = Mixer(airframe)
-        self.rate_loop = RateLoop(airframe.inertia, n, gains or RateLoopGains())
+        self.rate_loop = (Px4RateControl(airframe, n, gains) if isinstance(gains, Px4RateParams)
+                          else RateLoop(airframe.inertia, n, gains or RateLoopGains()))
         self._rotors = np.zeros((n, 4))
         af = airframe
         self._consts = (af.allocation.copy(), np.linalg.inv(af.allocation), af.rotor_speed_max ** 2,
                         af.rotor_speed_max, 1.0 / af.mass, af.inertia.copy(), 1.0 / af.inertia,
-                        af.damping.copy(), self.dyn.gravity, 1.0 / af.motor_time_constant)
+                        np.concatenate([af.damping, self.dyn.angular_damping]), self.dyn.gravity,
+                        1.0 / af.motor_time_constant)
         if self.backend == "compiled":
             self._warm_up()
 
@@ -71,7 +77,7 @@ class InnerLoop:
         eff = np.ones((n, 4)) if efficiency is None else np.broadcast_to(efficiency, (n, 4))
         kernel = kernels.rate_mode_tick_compiled if self.backend == "compiled" else kernels.rate_mode_tick
         self._run_kernel(kernel, x, rate_sp, thrust, active, fixed, idle, force, eff,
-                         self.rate_loop.integral, self.rate_loop.prev_error, self.substeps, self._rotors)
+                         self.rate_loop.integral, self.rate_loop.previous, self.substeps, self._rotors)
         return x, self._rotors.copy()
 
     def _run_kernel(self, kernel, x, rate_sp, thrust, active, fixed, idle, force, eff, integral,
@@ -82,8 +88,12 @@ class InnerLoop:
 
         def c(a, dtype=float):
             return np.ascontiguousarray(a, dtype)
+        if self.rate_loop.px4:
+            i_limit, px4 = 0.0, np.concatenate([g.k, g.int_lim, self.rate_loop.tau_max]).astype(float)
+        else:
+            i_limit, px4 = float(g.i_limit), np.zeros(0)
         kernel(x, c(rate_sp), c(thrust), c(active, np.bool_), c(fixed), c(idle, np.bool_), c(force), c(eff),
-               integral, prev_error, c(g.p), c(g.i), c(g.d), c(g.ff), float(g.i_limit), self.dt, substeps,
+               integral, prev_error, c(g.p), c(g.i), c(g.d), c(g.ff), i_limit, px4, self.dt, substeps,
                self.dyn.motor_lag, self.dyn.ground, *self._consts, self.dyn.lag_substeps, rotors_out)
 
     def _tick_numpy(self, x, rate_sp, thrust, active, fixed, idle, force, efficiency):
@@ -94,7 +104,8 @@ class InnerLoop:
         rotors = None
         for _ in range(self.substeps):
             if any_rates:
-                tau = self.rate_loop.torque(rate_sp, x[:, W], self.dt, None if all_rates else active)
+                tau = self.rate_loop.torque(rate_sp, x[:, W], self.dt, None if all_rates else active,
+                                            x[:, Z] < 0.0)
                 if all_rates:  # the common case: no fancy indexing in the physics loop
                     wrench = np.column_stack([thrust, tau])
                 else:

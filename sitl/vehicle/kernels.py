@@ -21,9 +21,12 @@ try:  # optional: pip install 'quadswarm[fast]'
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
 
+I_FACTOR_RATE = math.radians(400.0)  # as sitl.vehicle.px4_rate_control
+
 
 def _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, eff, inv_m, J, inv_J, D, g, inv_tau, out):
-    """x_dot of eqs (4)-(7) for one state row ``s`` (17,) into ``out``."""
+    """x_dot of eqs (4)-(7) for one state row ``s`` (17,) into ``out``; ``D`` (6,) is the
+    translational then the angular damping (1/s; the angular one zero but for SIH's frame)."""
     if motor_lag:  # the wrench follows the lagged rotor speeds
         for r in range(4):
             wrench[r] = 0.0
@@ -54,9 +57,9 @@ def _derivative(s, wrench, body_acc, cmd, motor_lag, alloc, eff, inv_m, J, inv_J
     out[8] = 0.5 * (qz * wx + qw * wy - qx * wz)
     out[9] = 0.5 * (-qy * wx + qx * wy + qw * wz)
     jx, jy, jz = J[0] * wx, J[1] * wy, J[2] * wz
-    out[10] = inv_J[0] * (wrench[1] - (wy * jz - wz * jy))  # eq (6)
-    out[11] = inv_J[1] * (wrench[2] - (wz * jx - wx * jz))
-    out[12] = inv_J[2] * (wrench[3] - (wx * jy - wy * jx))
+    out[10] = inv_J[0] * (wrench[1] - (wy * jz - wz * jy)) - D[3] * wx  # eq (6)
+    out[11] = inv_J[1] * (wrench[2] - (wz * jx - wx * jz)) - D[4] * wy
+    out[12] = inv_J[2] * (wrench[3] - (wx * jy - wy * jx)) - D[5] * wz
     for j in range(4):
         out[13 + j] = (cmd[j] - s[13 + j]) * inv_tau if motor_lag else 0.0
 
@@ -120,7 +123,7 @@ def _rk4(xi, s, k1, k2, k3, k4, h, lag, r_mid, r_end, wrench, body_acc, cmd, all
 
 
 def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral, prev_error,
-                   gp, gi, gd, gff, i_limit, dt, substeps, motor_lag, ground, alloc, inv_a, w2_max,
+                   gp, gi, gd, gff, i_limit, px4, dt, substeps, motor_lag, ground, alloc, inv_a, w2_max,
                    w_max, inv_m, J, inv_J, D, g, inv_tau, lag_steps, rotors_out):
     """Advance every row of ``x`` (N, 17) in place by ``substeps`` physics steps of ``dt``.
 
@@ -128,11 +131,14 @@ def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral
     the mixer, zero rotors for ``idle`` rows, then one RK4 step with the rotor
     command, the NED ``force`` (N, 3) and the rotor ``eff`` (N, 4) held, ground
     contact and a unit quaternion; with ``motor_lag``, ``lag_steps`` RK4 sub-steps. ``integral``/``prev_error`` (N, 3) are the
-    rate loop's state. The last rotor command is left in ``rotors_out`` (N, 4).
+    rate loop's state. The last rotor command is left in ``rotors_out`` (N, 4). ``px4`` empty:
+    the physical PID of :mod:`sitl.vehicle.rate_loop`; else [K(3), INT_LIM(3), tau_max(3)] and PX4's
+    structure (:mod:`sitl.vehicle.px4_rate_control`; ``prev_error`` then holds the last rate).
     """
     n = x.shape[0]
     use_d = gd[0] != 0.0 or gd[1] != 0.0 or gd[2] != 0.0
     use_ff = gff[0] != 0.0 or gff[1] != 0.0 or gff[2] != 0.0
+    use_px4 = px4.shape[0] > 0
     wrench = np.empty(4)
     cmd = np.empty(4)
     body_acc = np.empty(3)
@@ -144,7 +150,22 @@ def rate_mode_tick(x, rate_sp, thrust, active, fixed, idle, force, eff, integral
     for i in range(n):
         xi = x[i]
         for _ in range(substeps):
-            if active[i]:  # body-rate PID -> torques, eq (6) inverted
+            if active[i] and use_px4:  # PX4's RateControl, normalised, times the unit torque
+                airborne = xi[2] < 0.0
+                wrench[0] = thrust[i]
+                for a in range(3):
+                    w = xi[10 + a]
+                    err = rate_sp[i, a] - w
+                    u = px4[a] * (gp[a] * err - gd[a] * (w - prev_error[i, a]) / dt) + integral[i, a] \
+                        + gff[a] * rate_sp[i, a]
+                    if airborne:
+                        f = err / I_FACTOR_RATE
+                        f = max(0.0, 1.0 - f * f)
+                        lim = px4[3 + a]
+                        integral[i, a] = min(max(integral[i, a] + f * px4[a] * gi[a] * err * dt, -lim), lim)
+                    prev_error[i, a] = w
+                    wrench[1 + a] = px4[6 + a] * min(max(u, -1.0), 1.0)
+            elif active[i]:  # body-rate PID -> torques, eq (6) inverted
                 wx, wy, wz = xi[10], xi[11], xi[12]
                 jx, jy, jz = J[0] * wx, J[1] * wy, J[2] * wz
                 cx = wy * jz - wz * jy

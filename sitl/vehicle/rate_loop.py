@@ -25,6 +25,8 @@ class RateLoopGains:
 
 
 class RateLoop:
+    px4 = False  # the other structure: :class:`sitl.vehicle.px4_rate_control.Px4RateControl`
+
     def __init__(self, inertia: np.ndarray, n: int, gains: RateLoopGains | None = None):
         self.inertia = np.asarray(inertia, float)
         self.gains = gains or RateLoopGains()
@@ -35,8 +37,14 @@ class RateLoop:
         self.integral[rows] = 0.0
         self.prev_error[rows] = 0.0
 
-    def torque(self, rate_sp: np.ndarray, omega: np.ndarray, dt: float, active=None) -> np.ndarray:
-        """Torques (N, 3) for body-rate setpoints (N, 3); ``active`` rows integrate."""
+    @property
+    def previous(self) -> np.ndarray:
+        """The loop's memory for its D term (the last error)."""
+        return self.prev_error
+
+    def torque(self, rate_sp: np.ndarray, omega: np.ndarray, dt: float, active=None, airborne=None) -> np.ndarray:
+        """Torques (N, 3) for body-rate setpoints (N, 3); ``active`` rows integrate
+        (``airborne`` is PX4's structure's; this loop integrates on the ground too)."""
         g = self.gains
         err = rate_sp - omega
         if active is None:  # every row integrates

@@ -26,9 +26,11 @@ KERNEL_DERIVATIVES = [kernels._derivative] + ([kernels._derivative.py_func]
 
 @pytest.mark.parametrize("derivative", KERNEL_DERIVATIVES)
 @pytest.mark.parametrize("motor_lag", [False, True])
-def test_numpy_model_equals_the_compiled_kernel(airframe, rng, derivative, motor_lag):
-    """Eqs (4)-(7) are written twice, for numpy and as scalar kernel code: they agree."""
-    dyn = QuadrotorDynamics(airframe, 0.002)
+@pytest.mark.parametrize("angular_damping", [None, [1.0, 0.5, 0.8]])
+def test_numpy_model_equals_the_compiled_kernel(airframe, rng, derivative, motor_lag, angular_damping):
+    """Eqs (4)-(7) are written twice, for numpy and as scalar kernel code: they agree
+    (also with an angular damper, PX4 SIH's KDW)."""
+    dyn = QuadrotorDynamics(airframe, 0.002, angular_damping=angular_damping)
     x = random_states(rng, 20)
     body_acc = rng.normal(size=(20, 3))
     eff = np.ones(4)
@@ -38,7 +40,7 @@ def test_numpy_model_equals_the_compiled_kernel(airframe, rng, derivative, motor
     for i in range(20):
         out, w = np.empty(STATE_SIZE), wrench[i].copy()
         derivative(x[i], w, body_acc[i], x[i, ROTOR], motor_lag, af.allocation, eff, 1.0 / af.mass,
-                   af.inertia, 1.0 / af.inertia, af.damping, GRAVITY, 1.0 / af.motor_time_constant, out)
+                   af.inertia, 1.0 / af.inertia, np.concatenate([af.damping, dyn.angular_damping]), GRAVITY, 1.0 / af.motor_time_constant, out)
         assert np.allclose(out[:13], ref[i, :13], rtol=1e-12, atol=1e-9)
 
 
