@@ -1,14 +1,20 @@
 """An example of a user's own hardware-in-the-loop-style test, with the fixtures
-that installing quadswarm registers (sitl, companion, swarm, wait_for).
+that installing quadswarm registers (autopilot, companion, swarm, wait_for, ...).
 
 Against the bundled SITL:      pytest tests/test_user_hil_example.py
-Against a real autopilot:      pytest tests/test_user_hil_example.py --autopilot-endpoint udpin:0.0.0.0:14540
-(the SITL-only test is skipped then; the companion test flies the real vehicle: props off!)
+Against a real autopilot (props off!), e.g. PX4 SIH instance 7:
+    pytest tests/test_user_hil_example.py --autopilot-endpoint udpin:127.0.0.1:14547 \
+        --autopilot-watch udpin:127.0.0.1:14550 --autopilot-sysid 8 \
+        --autopilot-mission-overlay my_vehicle.yaml     (its airframe, origin, tolerances)
+
+The tests written with ``autopilot`` watch the vehicle through ``vehicle.view`` (a ground
+station's link: position, attitude, armed, mode, landed state, STATUSTEXT), so they run
+on both; the whole-swarm tests (``swarm``) need the SITL and are skipped on a real one.
 """
 
-import pytest
+import json
 
-from sitl.vehicle.state import V
+import pytest
 
 HOVER = {
     "name": "my_hover_test",
@@ -16,21 +22,41 @@ HOVER = {
     "vehicles": [{"id": "Q1", "start": [0.0, 0.0, 0.0], "goal": [0.0, 0.0, -3.0]}],
     "nsb": {"mode": "saturated"},
     "simulation": {"duration_s": 20.0},
+    "end_action": "land",
     "success": {"goal_tolerance_m": 0.2},
 }
 
 pytestmark = pytest.mark.slow
 
 
-def test_my_companion_takes_off_to_three_metres(sitl, companion, wait_for):
-    sim = sitl(HOVER, speed=4.0)
-    comp = companion(HOVER, "Q1", sim.endpoint("Q1"))
-    ap = sim.autopilot("Q1")
-    wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
-    # the simulator's truth: the vehicle climbs to 3 m and stays upright
-    wait_for(lambda: sim.server.x[0, 2] < -2.8, 30, "the climb to 3 m")
-    assert abs(sim.server.x[0, V]).max() < 3.0
+def _flying(vehicle) -> bool:
+    return vehicle.view.armed and vehicle.view.mode == "OFFBOARD"
+
+
+def test_my_companion_takes_off_to_three_metres(autopilot, companion, wait_for):
+    vehicle = autopilot(HOVER, "Q1", speed=4.0)
+    wait_for(lambda: vehicle.view.altitude is not None, 30, "a position on the watch link")
+    rest = vehicle.view.altitude  # the estimate at rest: a real EKF's origin is metres off
+    comp = companion(vehicle.mission, "Q1", vehicle.endpoint)
+    wait_for(lambda: _flying(vehicle), 90, "offboard and armed")
+    wait_for(lambda: vehicle.view.altitude > rest + 2.8, 30, "the climb to 3 m")
+    assert vehicle.view.tilt_deg < 30.0
+    wait_for(lambda: not vehicle.view.armed, 120, "the landing and disarm (end_action land)")
+    assert comp.proc.wait(timeout=30) == 0, comp.log()[-2000:]
     assert "engaging" in comp.log()
+    if not vehicle.real:  # the simulator's truth agrees with what the ground station saw
+        assert vehicle.sim.server.x[0, 2] > -0.3
+
+
+def test_my_mission_passes_on_the_vehicle(autopilot, companion, wait_for, tmp_path):
+    """The companion's exit code tells the truth: 0 only when this vehicle met the criteria."""
+    vehicle = autopilot(HOVER, "Q1", speed=4.0)
+    comp = companion(vehicle.mission, "Q1", vehicle.endpoint, "--report", str(tmp_path / "report.json"))
+    wait_for(lambda: comp.proc.poll() is not None, 240, "the companion to finish the mission")
+    assert comp.proc.returncode == 0, comp.log()[-2000:]
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert report["figures"]["final_error_m"] < 0.3
+    assert not vehicle.view.armed and vehicle.view.landed in ("ON_GROUND", "UNDEFINED")
 
 
 def test_my_whole_mission_passes(swarm):
@@ -39,36 +65,36 @@ def test_my_whole_mission_passes(swarm):
     assert summary["vehicles"]["Q1"]["final_error_m"] < 0.2
 
 
-def test_my_companion_rides_out_a_bad_link(sitl, companion, mavlink_link, wait_for):
+def test_my_companion_rides_out_a_bad_link(autopilot, companion, wait_for):
     """20 % loss, 10 +- 5 ms delay, 5 % duplicates on the link, then a 1.5 s blackout."""
     from sitl.testing.link_proxy import Impairment
-    from sitl.testing.pytest_plugin import free_port_base
-    companion_port = free_port_base()
-    proxy, proxy_port = mavlink_link(companion_port, Impairment(drop=0.2, delay_s=0.01, jitter_s=0.005,
-                                                                duplicate=0.05))
-    sim = sitl(HOVER, speed=1.0, send_to_port=proxy_port)
-    companion(HOVER, "Q1", f"udpin:127.0.0.1:{companion_port}")
-    ap = sim.autopilot("Q1")
-    wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
-    wait_for(lambda: sim.server.x[0, 2] < -2.5, 30, "the climb")
+    vehicle = autopilot(HOVER, "Q1", speed=1.0,
+                        link=Impairment(drop=0.2, delay_s=0.01, jitter_s=0.005, duplicate=0.05))
+    wait_for(lambda: vehicle.view.altitude is not None, 30, "a position on the watch link")
+    rest = vehicle.view.altitude
+    companion(vehicle.mission, "Q1", vehicle.endpoint)
+    wait_for(lambda: _flying(vehicle), 90, "offboard and armed")
+    wait_for(lambda: vehicle.view.altitude > rest + 2.5, 30, "the climb")
+    proxy = vehicle.proxy
     assert proxy.counters.dropped > 10 and proxy.counters.duplicated > 0
     proxy.blackout(1.5)  # longer than COM_OF_LOSS_T = 1.0 s: the autopilot fails safe
-    wait_for(lambda: ap.failsafe == "offboard", 5, "the offboard-loss failsafe")
-    assert ap.mode.name in ("POSCTL", "HOLD", "LAND")  # PX4 without RC: POSCTL, descending
+    wait_for(lambda: vehicle.view.mode in ("POSCTL", "HOLD", "LAND"), 6, "the offboard-loss failsafe")
+    if not vehicle.real:
+        assert vehicle.sim.autopilot("Q1").failsafe == "offboard"
+    # PX4 without RC: POSCTL, a level descent to the ground, disarmed by landing
+    wait_for(lambda: not vehicle.view.armed, 60, "the failsafe's landing and disarm")
 
 
-def test_companion_keeps_flying_through_garbage_on_its_port(sitl, companion, wait_for):
+def test_companion_keeps_flying_through_garbage_on_its_port(autopilot, companion, wait_for, tmp_path):
     """Random and mutated MAVLink frames sent to the companion's own port."""
     import socket
 
     import numpy as np
 
     from companion.link.mavlink_codec import mavlink
-    sim = sitl(HOVER, speed=2.0)
-    comp = companion(HOVER, "Q1", sim.endpoint("Q1"), "--report", str(sim.mission_path.parent / "r.json"))
-    ap = sim.autopilot("Q1")
-    wait_for(lambda: ap.armed and ap.mode.name == "OFFBOARD", 30, "offboard and armed")
-    port = int(sim.endpoint("Q1").rsplit(":", 1)[1])
+    vehicle = autopilot(HOVER, "Q1", speed=2.0)
+    comp = companion(vehicle.mission, "Q1", vehicle.endpoint, "--report", str(tmp_path / "r.json"))
+    wait_for(lambda: _flying(vehicle), 90, "offboard and armed")
     rng = np.random.default_rng(7)
     valid = mavlink.MAVLink_heartbeat_message(2, 12, 0x81, 6 << 16, 4, 3).pack(mavlink.MAVLink(None, 1, 1))
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -79,17 +105,18 @@ def test_companion_keeps_flying_through_garbage_on_its_port(sitl, companion, wai
             b = bytearray(valid)
             b[int(rng.integers(0, len(b)))] ^= 0xFF
             data = bytes(b)
-        s.sendto(data, ("127.0.0.1", port))
+        s.sendto(data, ("127.0.0.1", vehicle.port))
     s.settimeout(0.5)  # the companion answers its autopilot only, never the sender of garbage
     with pytest.raises(socket.timeout):
         s.recvfrom(65535)
     s.close()
-    before = ap.setpoint.time
-    wait_for(lambda: ap.setpoint.time > before + 2.0, 20, "two more seconds of setpoints")
-    assert comp.proc.poll() is None and ap.mode.name == "OFFBOARD"
-    import json
-    comp.stop()
-    report = json.loads((sim.mission_path.parent / "r.json").read_text())
+    if not vehicle.real:  # the simulator sees the setpoints go on
+        ap = vehicle.sim.autopilot("Q1")
+        before = ap.setpoint.time
+        wait_for(lambda: ap.setpoint.time > before + 2.0, 20, "two more seconds of setpoints")
+    wait_for(lambda: comp.proc.poll() is not None, 240, "the mission's end")
+    assert _flying(vehicle) is False and comp.proc.returncode == 0, comp.log()[-2000:]
+    report = json.loads((tmp_path / "r.json").read_text())
     assert report["mavlink"]["rx_bad"] > 50
 
 

@@ -14,9 +14,14 @@ Fixtures
 
 ``mission`` is a path or an inline dict (the mission file's content).
 
+    ``autopilot``  start(mission, vehicle="Q1", speed, link=None) -> a vehicle to fly, the
+                   bundled SITL's or a real one, with a ground station's ``view`` of it
+                   (:mod:`sitl.testing.hil`): tests written with it run on both
+
 Option ``--autopilot-endpoint CONNECTION`` points ``companion`` at an external
 autopilot (real HIL: a PX4 or ArduPilot on serial/UDP/TCP) instead of the SITL;
-tests that need the simulator's truth are skipped then.
+with ``--autopilot-watch CONNECTION`` (and ``--autopilot-sysid N``) the ``autopilot``
+fixture watches it; tests that need the simulator's truth are skipped then.
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ import pytest
 import yaml
 
 from sitl.ports import free_port_base  # noqa: F401  (re-exported for tests)
+from sitl.testing import hil
+from sitl.testing.hil import autopilot  # noqa: F401  (the fixture, registered with this plugin)
 
 
 def pytest_addoption(parser):
@@ -40,9 +47,10 @@ def pytest_addoption(parser):
     group.addoption("--autopilot-endpoint", default=None, metavar="CONNECTION",
                     help="fly the companion fixture against this MAVLink endpoint (real HIL) "
                          "instead of the bundled SITL, e.g. udpin:0.0.0.0:14540 or /dev/ttyACM0")
+    hil.add_options(group)
 
 
-PROCESS_FIXTURES = {"sitl", "companion", "swarm", "mavlink_link"}
+PROCESS_FIXTURES = {"sitl", "companion", "swarm", "mavlink_link", "autopilot"}
 
 
 def pytest_configure(config):
@@ -166,7 +174,7 @@ def companion(request, tmp_path):
 
     def start(mission, vehicle_id: str, endpoint: str | None = None, *extra) -> CompanionHandle:
         path = _mission_file(mission, tmp_path)
-        target = external or endpoint
+        target = endpoint or external  # a given endpoint (a proxy's, the autopilot fixture's) wins
         if target is None:
             raise ValueError("give the endpoint (e.g. sitl_handle.endpoint(vehicle)) or --autopilot-endpoint")
         handle = CompanionHandle(path, vehicle_id, target, tmp_path / f"companion_{vehicle_id}.log", extra)

@@ -1,0 +1,129 @@
+"""The ``autopilot`` fixture: one vehicle to fly, the bundled SITL's or a real autopilot,
+watched the same way (a :class:`sitl.testing.vehicle_view.VehicleView` on a second MAVLink
+link), so one test body serves both.
+
+Bundled SITL (default): a SITL started with its ground-station link on free ports; the
+view listens there. Real HIL: ``--autopilot-endpoint`` (the companion's link),
+``--autopilot-watch`` (the view's: PX4's GCS port ``udpin:127.0.0.1:14550``, an ArduPilot
+serial or TCP port) and ``--autopilot-sysid`` (several PX4 SITLs send to 14550);
+``--autopilot-mission-overlay FILE`` merges what the real vehicle needs into each test's
+mission (its airframe, the origin, tolerances). Before a test flies a real vehicle the
+fixture waits until it is seen disarmed.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sitl.ports import free_port_base
+from sitl.testing.vehicle_view import VehicleView
+
+REAL_READY_TIMEOUT_S = 180.0  # a real vehicle still landing from the test before, or booting
+
+
+def add_options(group) -> None:
+    group.addoption("--autopilot-watch", default=None, metavar="CONNECTION",
+                    help="with --autopilot-endpoint: a second MAVLink link to watch the real vehicle on "
+                         "(PX4's GCS port udpin:127.0.0.1:14550, an ArduPilot serial or TCP port)")
+    group.addoption("--autopilot-sysid", default=None, type=int, metavar="N",
+                    help="the real vehicle's MAVLink system id on the watch link (PX4 instance i: i + 1)")
+    group.addoption("--autopilot-mission-overlay", default=None, metavar="FILE",
+                    help="YAML merged into each example mission for the real vehicle (airframe, origin, ...)")
+
+
+def merged(base: dict, overlay: dict) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in overlay.items():
+        out[key] = merged(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) \
+            else copy.deepcopy(value)
+    return out
+
+
+@dataclass
+class Vehicle:
+    """One vehicle under test: ``endpoint`` for its companion, ``view`` to watch it,
+    ``mission`` the mission file to fly, ``sim`` the SITL (None on a real autopilot),
+    ``proxy`` the impaired link (when asked for)."""
+    vehicle_id: str
+    endpoint: str
+    view: VehicleView
+    mission: Path
+    sim: object = None
+    proxy: object = None
+
+    @property
+    def real(self) -> bool:
+        return self.sim is None
+
+    @property
+    def port(self) -> int:
+        """The port the companion listens on (where the autopilot, or the proxy, sends)."""
+        return int(self.endpoint.rsplit(":", 1)[1])
+
+
+def _as_dict(mission) -> dict:
+    if isinstance(mission, dict):
+        return copy.deepcopy(mission)
+    return yaml.safe_load(Path(mission).read_text(encoding="utf-8"))
+
+
+@pytest.fixture
+def autopilot(request, tmp_path, wait_for):
+    """start(mission, vehicle_id="Q1", speed=4.0, link=None) -> :class:`Vehicle`.
+
+    ``link``: an :class:`sitl.testing.link_proxy.Impairment`; the companion then talks
+    through a :class:`LinkProxy` (``vehicle.proxy``) to the SITL or the real autopilot."""
+    from sitl.testing.link_proxy import LinkProxy
+    from sitl.testing.pytest_plugin import SitlHandle
+    opt = request.config.getoption
+    external = opt("--autopilot-endpoint")
+    made = []
+
+    def start(mission, vehicle_id: str = "Q1", speed: float = 4.0, link=None) -> Vehicle:
+        data = _as_dict(mission)
+        path = tmp_path / f"vehicle_mission_{len(made)}.yaml"
+        proxy, companion_port = None, free_port_base()
+        if external:
+            watch = opt("--autopilot-watch")
+            if not watch:
+                pytest.skip("--autopilot-endpoint without --autopilot-watch: nothing to watch the vehicle on")
+            if opt("--autopilot-mission-overlay"):
+                data = merged(data, yaml.safe_load(Path(opt("--autopilot-mission-overlay")).read_text()))
+            path.write_text(yaml.safe_dump(data), encoding="utf-8")
+            view = VehicleView(watch, opt("--autopilot-sysid"))
+            made.append((view, None, None))
+            wait_for(lambda: view.snapshot().heartbeats > 0 and not view.armed, REAL_READY_TIMEOUT_S,
+                     f"the real vehicle disarmed on {watch}")
+            endpoint = external
+            if link is not None:  # the proxy takes the port the autopilot sends to
+                proxy = LinkProxy(int(external.rsplit(":", 1)[1]), companion_port, impairment=link)
+                endpoint = f"udpin:127.0.0.1:{companion_port}"
+            made[-1] = (view, None, proxy)
+            return Vehicle(vehicle_id, endpoint, view, path, None, proxy)
+        gcs_remote = free_port_base()
+        sitl = data.setdefault("sitl", {})
+        sitl["gcs_remote_port"], sitl["gcs_port_base"] = gcs_remote, free_port_base()
+        path.write_text(yaml.safe_dump(data), encoding="utf-8")
+        send_to = None
+        if link is not None:
+            send_to = free_port_base()
+            proxy = LinkProxy(send_to, companion_port, impairment=link)
+        sim = SitlHandle(path, speed, False, send_to)
+        index = sim.mission.vehicle(vehicle_id).index
+        view = VehicleView(f"udpin:127.0.0.1:{gcs_remote}", index + 1)
+        made.append((view, sim, proxy))
+        endpoint = f"udpin:127.0.0.1:{companion_port}" if proxy else sim.endpoint(vehicle_id)
+        return Vehicle(vehicle_id, endpoint, view, path, sim, proxy)
+
+    yield start
+    for view, sim, proxy in made:
+        view.close()
+        if proxy is not None:
+            proxy.close()
+        if sim is not None:
+            sim.close()

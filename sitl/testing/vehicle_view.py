@@ -1,0 +1,175 @@
+"""What a ground station sees of one vehicle, on a second MAVLink link: the same for the
+bundled SITL (its ground-station link) and a real autopilot (PX4's GCS port 14550, an
+ArduPilot serial or TCP port), so one test body serves both.
+
+:class:`VehicleView` reads the link with pymavlink in a thread and keeps the latest
+position (LOCAL_POSITION_NED, the autopilot's estimate, in its local frame), attitude
+(ATTITUDE), armed flag and mode name (HEARTBEAT), landed state (EXTENDED_SYS_STATE) and
+the STATUSTEXTs (chunks joined, PX4's trailing tab stripped). It sends a ground
+station's HEARTBEAT once a second (PX4 sends STATUSTEXT only to a link where it heard
+one) and asks for the streams it reads (ArduPilot streams only on request). Several
+autopilots on one port (PX4 SITLs all send to 14550) are told apart by ``sysid``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+PX4_MODES = {(1, 0): "MANUAL", (2, 0): "ALTCTL", (3, 0): "POSCTL", (4, 1): "READY", (4, 2): "TAKEOFF",
+             (4, 3): "HOLD", (4, 4): "MISSION", (4, 5): "RTL", (4, 6): "LAND", (5, 0): "ACRO",
+             (6, 0): "OFFBOARD", (7, 0): "STABILIZED"}
+LANDED = {0: "UNDEFINED", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKEOFF", 4: "LANDING"}
+STREAMS_HZ = {"ATTITUDE": 20.0, "LOCAL_POSITION_NED": 20.0, "EXTENDED_SYS_STATE": 4.0, "HEARTBEAT": 1.0}
+
+
+def mode_name(autopilot: int, custom_mode: int) -> str:
+    """PX4's or ArduCopter's custom mode as the name both the SITL and the autopilot use."""
+    from pymavlink import mavutil
+    if autopilot == mavutil.mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return mavutil.mode_mapping_acm.get(custom_mode, f"MODE{custom_mode}")
+    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+    return PX4_MODES.get((main, sub if main == 4 else 0), f"MODE{main}.{sub}")
+
+
+@dataclass
+class VehicleState:
+    position: tuple | None = None  # NED, m, in the autopilot's local frame (its estimate)
+    attitude: tuple | None = None  # roll, pitch, yaw, rad
+    armed: bool = False
+    mode: str | None = None
+    landed: str = "UNDEFINED"
+    heartbeats: int = 0
+    texts: list = field(default_factory=list)  # (severity, text)
+
+
+class VehicleView:
+    """A ground station's view of one vehicle over ``connection`` (a pymavlink string)."""
+
+    def __init__(self, connection: str, sysid: int | None = None, request_streams: bool = True):
+        from pymavlink import mavutil
+        self.connection, self.sysid = connection, sysid
+        self._mav = mavutil.mavlink_connection(connection, source_system=255, source_component=190,
+                                               autoreconnect=True)
+        self._state = VehicleState()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._chunks: dict[int, list] = {}
+        self._address = None  # where this vehicle's frames come from (a udpin link answers there)
+        self._request = request_streams
+        self._thread = threading.Thread(target=self._run, daemon=True, name=f"view-{connection}")
+        self._thread.start()
+
+    # -- what a test reads -------------------------------------------------
+    def snapshot(self) -> VehicleState:
+        with self._lock:
+            s = self._state
+            return VehicleState(s.position, s.attitude, s.armed, s.mode, s.landed, s.heartbeats, list(s.texts))
+
+    @property
+    def position(self):
+        return self.snapshot().position
+
+    @property
+    def altitude(self) -> float | None:
+        """Height above the local origin (-z), m; None before the first LOCAL_POSITION_NED."""
+        p = self.position
+        return None if p is None else -p[2]
+
+    @property
+    def tilt_deg(self) -> float | None:
+        a = self.snapshot().attitude
+        return None if a is None else math.degrees(math.acos(max(-1.0, min(1.0, math.cos(a[0]) * math.cos(a[1])))))
+
+    @property
+    def armed(self) -> bool:
+        return self.snapshot().armed
+
+    @property
+    def mode(self) -> str | None:
+        return self.snapshot().mode
+
+    @property
+    def landed(self) -> str:
+        return self.snapshot().landed
+
+    @property
+    def texts(self) -> list:
+        return self.snapshot().texts
+
+    def text_containing(self, part: str) -> str | None:
+        return next((t for _, t in self.texts if part in t), None)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=3)
+        self._mav.close()
+
+    # -- the link ----------------------------------------------------------
+    def _run(self) -> None:
+        next_beat = 0.0
+        requested = False
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_beat and (self._address is not None or not self.connection.startswith("udpin")):
+                self._send(lambda m: m.heartbeat_send(6, 8, 0, 0, 0))  # GCS, MAV_AUTOPILOT_INVALID
+                next_beat = now + 1.0
+                if self._request and not requested and self._state.heartbeats:
+                    self._request_streams()
+                    requested = True
+            msg = self._mav.recv_match(blocking=True, timeout=0.1)
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if self.sysid is not None and msg.get_srcSystem() != self.sysid:
+                continue
+            if msg.get_srcComponent() != 1:  # the autopilot, not a camera or another GCS
+                continue
+            self._address = getattr(self._mav, "last_address", None)
+            self._take(msg)
+
+    def _send(self, write) -> None:
+        if self._address is not None and hasattr(self._mav, "last_address"):
+            self._mav.last_address = self._address
+        try:
+            write(self._mav.mav)
+        except OSError:
+            pass
+
+    def _request_streams(self) -> None:
+        from pymavlink import mavutil
+        target = self.sysid or self._mav.target_system or 1
+        for name, hz in STREAMS_HZ.items():
+            msg_id = getattr(mavutil.mavlink, f"MAVLINK_MSG_ID_{name}")
+            self._send(lambda m, i=msg_id, h=hz: m.command_long_send(
+                target, 1, mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, i, 1e6 / h, 0, 0, 0, 0, 0))
+
+    def _take(self, msg) -> None:
+        kind = msg.get_type()
+        with self._lock:
+            s = self._state
+            if kind == "HEARTBEAT" and msg.type not in (6, 18):  # not a GCS or companion
+                s.heartbeats += 1
+                s.armed = bool(msg.base_mode & 128)
+                s.mode = mode_name(msg.autopilot, msg.custom_mode)
+            elif kind == "LOCAL_POSITION_NED":
+                s.position = (msg.x, msg.y, msg.z)
+            elif kind == "ATTITUDE":
+                s.attitude = (msg.roll, msg.pitch, msg.yaw)
+            elif kind == "EXTENDED_SYS_STATE":
+                s.landed = LANDED.get(msg.landed_state, "UNDEFINED")
+            elif kind == "STATUSTEXT":
+                self._text(msg)
+
+    def _text(self, msg) -> None:
+        text = msg.text if isinstance(msg.text, str) else msg.text.decode("utf-8", "replace")
+        text = text.split("\x00")[0]
+        msg_id, seq = getattr(msg, "id", 0), getattr(msg, "chunk_seq", 0)
+        if msg_id:  # chunked: joined until a chunk shorter than the field
+            parts = self._chunks.setdefault(msg_id, [])
+            parts.append((seq, text))
+            if len(text) >= 50:
+                return
+            text = "".join(t for _, t in sorted(self._chunks.pop(msg_id)))
+        self._state.texts.append((msg.severity, text.rstrip("\t")))
