@@ -76,6 +76,7 @@ class Companion:
         self._alone = Surroundings(obstacles, np.zeros_like(obstacles))
         self._last_state_t = -1.0
         self._ground_z = None  # local z of the first sample: the vehicle at rest on the ground
+        self._starts_airborne = bool(airborne(self.vehicle.start))  # the bundled SITL may start it aloft
         self._hover_done = False
         self._sys_status_seen = False
         self._prearm = None
@@ -210,10 +211,10 @@ class Companion:
                      self.watchdog.control_rate, extra={"once": "slow stream"})
             self._request_streams()
         self.commands.retry_due(s.time_s)
-        if self._ground_z is None:
+        if self._ground_z is None and not self._starts_airborne:
             self._ground_z = float(s.position[2])
-        up = airborne(s.position - np.array([0.0, 0.0, self._ground_z]))
         s = VehicleState(s.time_s, self.frame.to_swarm(s.position), s.attitude, s.velocity_body, s.rates)
+        up = self._airborne(s.position)
         if self.phase is Phase.READY and (self.origins is None or "origin" in self.phases.state.met):
             s = self._at_start(s)
         missing = ()
@@ -221,6 +222,14 @@ class Companion:
             self.peers.exchange(s, self.phases.state.in_control)
             missing = self.peers.missing()
         self._do(ev.Sample(s.time_s, missing, bool(up)), s)
+
+    def _airborne(self, p_swarm) -> bool:
+        """The one airborne rule (companion.model.airborne), above the ground where the vehicle
+        stood at rest when the companion started (its local z then: an estimate off by metres
+        at rest is no take-off); a mission that starts in the air: above the swarm frame's z = 0."""
+        if self._ground_z is None:
+            return bool(airborne(p_swarm))
+        return bool(airborne(self.frame.to_local(p_swarm) - np.array([0.0, 0.0, self._ground_z])))
 
     def _at_start(self, s):
         """In the ready phase, every sample: the vehicle at rest against its mission start
@@ -249,8 +258,7 @@ class Companion:
             elif kind is ev.KeepAlive:
                 # level; zero thrust on the ground, hover thrust in the air (a re-engagement
                 # then starts without a drop)
-                up = self._ground_z is not None and airborne(
-                    self.frame.to_local(s.position) - np.array([0.0, 0.0, self._ground_z]))
+                up = self._airborne(s.position)
                 self.link.send_rates(int(round(s.time_s * 1000)), (0.0, 0.0, 0.0),
                                      self.core.hover_thrust if up else 0.0, TYPE_MASK_BODY_RATES)
             elif kind is ev.Ramp:
@@ -325,8 +333,9 @@ class Companion:
         cc = self.policy.climb_check
         if cc is not None:
             if self.climb is None:
-                self.climb = ClimbCheck(cc.within_s, cc.rise_m, float(self.frame.to_swarm(
-                    np.array([0.0, 0.0, self._ground_z]))[2]))
+                z0 = float(s.position[2]) if self._ground_z is None else \
+                    float(self.frame.to_swarm(np.array([0.0, 0.0, self._ground_z]))[2])
+                self.climb = ClimbCheck(cc.within_s, cc.rise_m, z0)
             failed = self.climb.update(t, float(s.position[2]), float(step.reference.position[0][2]))
             if failed is not None:
                 self._do(ev.CheckFailed(failed))

@@ -88,7 +88,7 @@ class Stop:
 
 @dataclass(frozen=True)
 class AutopilotLost:
-    silent_s: float  # wall seconds without a heartbeat
+    silent_s: float  # wall seconds without anything from the autopilot
 
 
 # -- actions and notices out -----------------------------------------------------

@@ -385,7 +385,7 @@ def _on_stop(cfg, st, ev: Stop, out):
 
 
 def _on_lost(cfg, st, ev: AutopilotLost, out):
-    return _finish(st, out, f"autopilot lost: no heartbeat for {ev.silent_s:g} s; "
+    return _finish(st, out, f"autopilot lost: nothing heard from it for {ev.silent_s:g} s; "
                             f"stopped commanding", exit_code=EXIT_LINK)
 
 

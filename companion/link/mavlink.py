@@ -49,7 +49,7 @@ class MavlinkLink:
         self.stats = LinkStats()
         self.target_system = 0
         self.target_component = 0
-        self.last_heartbeat_wall: float | None = None
+        self.last_heard_wall: float | None = None  # anything from the autopilot, once found
         self.heartbeat = None
         self._last_own_hb = 0.0
 
@@ -115,6 +115,9 @@ class MavlinkLink:
         self.stats.by_type[mtype] = self.stats.by_type.get(mtype, 0) + 1
         from_autopilot = (msg.get_srcComponent() == mavlink.MAV_COMP_ID_AUTOPILOT1
                           and self.target_system in (0, msg.get_srcSystem()))
+        if from_autopilot and self.heartbeat is not None:
+            # alive while it sends anything: at 20 % loss three 1 Hz heartbeats in a row go missing
+            self.last_heard_wall = time.monotonic()
         if from_autopilot and self._sender is not None and self.conn.clients != {self._sender}:
             self.conn.clients = {self._sender}  # answer the autopilot only
             self.conn.clients_last_alive = {self._sender: time.time()}
@@ -123,7 +126,7 @@ class MavlinkLink:
             if self.target_system in (0, msg.get_srcSystem()):
                 self.target_system = msg.get_srcSystem()
                 self.target_component = msg.get_srcComponent()
-                self.last_heartbeat_wall = time.monotonic()
+                self.last_heard_wall = time.monotonic()
                 self.heartbeat = msg
         return msg
 
@@ -136,9 +139,9 @@ class MavlinkLink:
         raise LinkError(f"no autopilot heartbeat within {deadline_s:g} s")
 
     def autopilot_silent_for(self) -> float:
-        if self.last_heartbeat_wall is None:
+        if self.last_heard_wall is None:
             return float("inf")
-        return time.monotonic() - self.last_heartbeat_wall
+        return time.monotonic() - self.last_heard_wall
 
     # -- send ---------------------------------------------------------------
     def send_heartbeat_if_due(self) -> None:

@@ -242,7 +242,7 @@ def test_stop_before_flight_and_a_lost_autopilot_end_the_run_with_their_codes():
     m = _engaged()
     m.handle(AutopilotLost(3.0))
     assert m.state.exit_code == EXIT_LINK
-    assert m.history[-1].reason == "autopilot lost: no heartbeat for 3 s; stopped commanding"
+    assert m.history[-1].reason == "autopilot lost: nothing heard from it for 3 s; stopped commanding"
 
 
 NEEDS = PhaseConfig(duration_s=5.0, needs=("origin", "hover", "autopilot"), ready_timeout_s=30.0)
