@@ -39,7 +39,8 @@ def test_my_companion_takes_off_to_three_metres(autopilot, companion, wait_for):
     rest = vehicle.view.altitude  # the estimate at rest: a real EKF's origin is metres off
     comp = companion(vehicle.mission, "Q1", vehicle.endpoint)
     wait_for(lambda: _flying(vehicle), 90, "offboard and armed")
-    wait_for(lambda: vehicle.view.altitude > rest + 2.8, 30, "the climb to 3 m")
+    # 3 m above the start in the companion's aligned frame; a real EKF's height wanders by tenths
+    wait_for(lambda: vehicle.view.altitude > rest + 2.5, 30, "the climb to 3 m")
     assert vehicle.view.tilt_deg < 30.0
     wait_for(lambda: not vehicle.view.armed, 120, "the landing and disarm (end_action land)")
     assert comp.proc.wait(timeout=30) == 0, comp.log()[-2000:]
