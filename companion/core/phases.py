@@ -2,161 +2,24 @@
 
     connect -> ready -> stream -> offboard -> arm -> take-off -> engaged -> ending -> done
 
-- **connect**: until the autopilot's first heartbeat (:class:`Connected`).
-- **ready**: until the autopilot can fly what we send, each of ``needs`` met
-  (:class:`Condition`): its local origin known (the swarm frame), its hover
-  thrust agreeing with the airframe's (or calibrated from), the vehicle at its
-  mission start, the autopilot ready to arm; and the profile's thrust option
-  (ArduPilot's GUID_OPTIONS) read and right, set, or refused. Not all met
-  within ``ready_timeout_s`` (wall, :class:`Tick`): refused, with what is missing.
-- **stream**: keep-alive setpoints (PX4 needs a stream before OFFBOARD) for
-  ``settle_s`` of autopilot time (``rejoin_after_s`` after a re-engagement)
-  and until every mission peer is heard (at most ``peer_wait_s``).
-- **offboard**: the mode switch asked for; refused: back to stream.
-- **arm**: the arm command goes out at the next sample, before its setpoint
-  (repeatable in lockstep); refused: asked again after ``arm_retry_s``,
-  doubling, until ``arm_timeout_s``, then refused with the autopilot's own
-  reason (its STATUSTEXT, which comes after the ACK).
-- **take-off**: armed. ``direct``: the paper controller engages at the next
-  sample. ``ramp``: level body rates and a thrust ramp to ``ramp_to`` of
-  hover over ``ramp_s`` until the vehicle is airborne (ArduCopter ignores
-  thrust for ARMING_DELAY_SEC and integrates rates into an attitude target
-  while on the ground), then engaged; not airborne within
-  ``takeoff_timeout_s``: the end action, exit 1.
-- **engaged**: a control step per sample on the mission clock, which starts at
-  the first engaged sample (a re-engagement keeps it); leaving offboard
-  re-engages (``reengage: auto``, still armed) or aborts; a failed check in
-  flight (:class:`CheckFailed`) ends the mission with exit 1.
-- **ending**: the vehicle's verdict asked for (:class:`Judge`), the end action
-  (hold or land) asked for; hold: its ACK ends the run; land: the disarm does
-  (at most ``land_timeout_s``). A stop request in flight ends here too, with
-  hold, exit 1.
-
-The exit code is 0 only when this vehicle met the mission's criteria
-(:class:`Verdict`) and its end action was done. Leaving, the thrust option
-the companion changed is set back (:class:`SetThrustOption`).
-
-No sockets, clocks or files: time comes in with the samples (autopilot time),
-wall-clock matters (deadlines, a silent autopilot, a stop request) come in as
-events. :func:`advance` is the machine; :class:`PhaseMachine` keeps its state.
+What each phase waits for and where it goes is in :mod:`companion.core.phase_types`
+(with the configuration, the state and the exit codes). No sockets, clocks or
+files: time comes in with the samples (autopilot time), wall-clock matters come in
+as events. :func:`advance` is the machine; :class:`PhaseMachine` keeps its state.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
-from enum import Enum
 
 from companion.core.events import (Ack, AskAgain, AutopilotLost, Changed, CheckFailed, Command, Condition,
                                    Connected, Control, Heartbeat, Judge, KeepAlive, Notice, Ramp,
                                    RequestStreams, RestartReference, Sample, SetThrustOption, StatusText,
                                    Stop, ThrustOption, Tick, Verdict)
+from companion.core.phase_types import (ARM_RETRY_MAX_S, ASK_AGAIN_S, EXIT_ABORTED, EXIT_BAD_INPUT,  # noqa: F401
+                                        EXIT_DONE, EXIT_LINK, STOP_WAIT_S, Phase, PhaseConfig, PhaseState,
+                                        _end, _finish, _go)
 from companion.link.mavlink_codec import mavlink
-
-EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
-ARM_RETRY_MAX_S = 8.0
-ASK_AGAIN_S = 2.0  # wall: unanswered requests of the ready phase go out again
-STOP_WAIT_S = 1.0  # wall: how long a stop request waits for its hold's ACK
-
-
-class Phase(Enum):
-    CONNECT = "connect"
-    READY = "ready"
-    STREAM = "stream"
-    OFFBOARD = "offboard"
-    ARM = "arm"
-    TAKEOFF = "take-off"
-    ENGAGED = "engaged"
-    ENDING = "ending"
-    DONE = "done"
-
-
-@dataclass(frozen=True)
-class PhaseConfig:
-    duration_s: float  # mission time flown engaged
-    end_action: str = "hold"  # "hold" or "land"
-    reengage: str = "never"  # "never" or "auto"
-    rejoin_after_s: float = 1.0
-    thrust_param: str | None = None  # a parameter that must have thrust_bit set (ArduPilot)
-    thrust_bit: int = 0
-    may_set_thrust_option: bool = False
-    settle_s: float = 1.0  # keep-alive streaming before the first offboard request
-    peer_wait_s: float = 20.0  # longest wait for the mission's peers before engaging
-    needs: tuple = ()  # Condition names to be met before streaming
-    ready_timeout_s: float = 90.0  # wall
-    arm_retry_s: float = 1.0
-    arm_timeout_s: float = 30.0
-    takeoff: str = "direct"  # or "ramp"
-    takeoff_timeout_s: float = 10.0
-    ramp_s: float = 2.0
-    ramp_to: float = 1.15  # of the hover thrust
-    land_timeout_s: float = 60.0
-
-    @classmethod
-    def from_mission(cls, mission, profile, may_set_thrust_option: bool = False,
-                     needs: tuple = ()) -> "PhaseConfig":
-        f = mission.flight
-        c = f.companion
-        return cls(f.duration_s, f.end_action, c.reengage, c.rejoin_after_s, profile.thrust_param,
-                   profile.thrust_bit, may_set_thrust_option, needs=tuple(needs),
-                   ready_timeout_s=c.ready_timeout_s, arm_retry_s=c.arm_retry_s,
-                   arm_timeout_s=c.arm_timeout_s,
-                   takeoff=profile.takeoff if c.takeoff == "auto" else c.takeoff,
-                   takeoff_timeout_s=c.takeoff_timeout_s, land_timeout_s=c.land_timeout_s)
-
-
-@dataclass(frozen=True)
-class PhaseState:
-    phase: Phase = Phase.CONNECT
-    exit_code: int = EXIT_DONE
-    first_sample_s: float | None = None  # of the current streaming period
-    last_sample_s: float | None = None
-    t0: float | None = None  # autopilot time of mission time 0
-    thrust_ok: bool = False
-    thrust_option_was: int | None = None  # the value before the companion set it
-    met: frozenset = frozenset()  # Conditions met
-    waiting: tuple = ()  # (name, text) of the Conditions not met yet
-    asked_wall_s: float = 0.0
-    arm_due: bool = False
-    arm_first_s: float | None = None  # the first arm command of this arming
-    arm_refused_s: float | None = None  # the latest refusal, awaiting the retry
-    arm_refusals: int = 0
-    arm_result: int | None = None
-    armed_s: float | None = None  # the arm ACK (take-off starts)
-    rejoining: bool = False
-    told_missing: bool = False
-    status_text: str | None = None  # the autopilot's last STATUSTEXT
-    ending: str | None = None  # the end action asked for
-    end_acked: bool = False
-    ending_s: float | None = None
-    stopping: bool = False
-    stop_wall_s: float | None = None
-
-    @property
-    def in_control(self) -> bool:
-        """Armed in offboard: the controller's phases."""
-        return self.phase in (Phase.TAKEOFF, Phase.ENGAGED)
-
-
-def _go(st: PhaseState, out: list, new: Phase, reason: str, **changes) -> PhaseState:
-    out.append(Changed(st.last_sample_s, st.phase, new, reason))
-    return dataclasses.replace(st, phase=new, **changes)
-
-
-def _finish(st: PhaseState, out: list, reason: str, **changes) -> PhaseState:
-    """To DONE, setting back what the companion changed on the autopilot."""
-    st = _go(st, out, Phase.DONE, reason, **changes)
-    if st.thrust_option_was is not None:
-        out.append(SetThrustOption(st.thrust_option_was))
-    return st
-
-
-def _end(cfg, st, out, action: str, reason: str, **changes) -> PhaseState:
-    """To ENDING: ask for ``action``."""
-    st = _go(st, out, Phase.ENDING, reason, ending=action, end_acked=False, ending_s=st.last_sample_s,
-             **changes)
-    out.append(Command(action))
-    return st
 
 
 def advance(cfg: PhaseConfig, st: PhaseState, event) -> tuple[PhaseState, list]:
