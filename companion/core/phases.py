@@ -79,7 +79,8 @@ def _on_thrust_option(cfg, st, ev: ThrustOption, out):
         return dataclasses.replace(st, thrust_option_was=ev.value if st.thrust_option_was is None
                                    else st.thrust_option_was)
     return _finish(st, out,
-                   f"refusing to fly: {cfg.thrust_param} = {ev.value} lacks bit {cfg.thrust_bit}, so "
+                   f"refusing to fly: {cfg.thrust_param} = {ev.value} lacks bit {cfg.thrust_bit.bit_length() - 1} "
+                   f"(value {cfg.thrust_bit}), so "
                    f"ArduPilot would read thrust as a climb rate (pass --set-guid-options to set it)",
                    exit_code=EXIT_ABORTED)
 

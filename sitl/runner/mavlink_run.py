@@ -61,6 +61,8 @@ def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report,
         cmd.append("--lockstep")
     if autopilot != "px4":
         cmd += ["--autopilot", autopilot]
+    if autopilot == "ardupilot":  # as a user flying ArduCopter does: thrust must mean thrust
+        cmd.append("--set-guid-options")
     if busy_wait_s > 0:
         cmd += ["--busy-wait", f"{busy_wait_s:g}"]
     if report is not None:

@@ -6,7 +6,7 @@ Columns (NED world frame, FRD body frame, SI units):
 ==================  =====  ==========================================
 column              unit   meaning
 ==================  =====  ==========================================
-t_s                 s      simulation (autopilot) time
+t_s                 s      mission time (from when every vehicle is armed in offboard; in-process: from the start)
 p_c_{n,e,d}_m       m      centre of mass position
 p_o_{n,e,d}_m       m      controlled point p_o = p_c + R Delta
 v_o_{n,e,d}_m_s     m/s    velocity of p_o

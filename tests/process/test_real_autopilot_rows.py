@@ -187,3 +187,22 @@ def test_ramp_take_off_on_the_px4_personality_starts_the_clock_when_airborne(tmp
     armed = [e for e in rep["events"] if e["to"] == "take-off"][0]
     assert engaged["reason"].startswith("airborne") and engaged["t"] > armed["t"]
     assert np.isfinite(rep["figures"]["final_error_m"])
+
+
+@pytest.mark.slow
+def test_quadswarm_run_flies_an_ardupilot_personality_mission_and_its_end_action(tmp_path):
+    """The runner starts ardupilot companions as a user would (--set-guid-options): the SITL's
+    GUID_OPTIONS starts at 0, as ArduCopter's does, and the companion would refuse otherwise."""
+    d = {**HOP, "airframe": {"name": "arducopter_sitl_quad"}, "end_action": "land",
+         "sitl": {"autopilot": "ardupilot", "airframe": {"name": "arducopter_sitl_quad"}}}
+    path = tmp_path / "m.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = subprocess.run([sys.executable, "-m", "sitl", "run", str(path), "--out", str(tmp_path / "out"),
+                        "--port-base", str(free_port_base()), "--quiet"], capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["vehicles"]["Q1"]["max_tilt_deg"] < 15.0
+    ending = s["end_action"]
+    assert ending["completed"] and ending["vehicles"]["Q1"]["mode"] == "LAND"
+    assert not ending["vehicles"]["Q1"]["armed"]

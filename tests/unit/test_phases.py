@@ -213,7 +213,7 @@ def test_thrust_option_is_set_when_allowed_and_refused_otherwise():
     m.handle(Connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA))
     m.handle(ThrustOption(0))
     assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
-    assert m.history[-1].reason.startswith("refusing to fly: GUID_OPTIONS = 0 lacks bit 8")
+    assert m.history[-1].reason.startswith("refusing to fly: GUID_OPTIONS = 0 lacks bit 3 (value 8)")
 
 
 def test_stop_in_flight_holds_and_exits_non_zero():
