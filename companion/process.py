@@ -155,6 +155,8 @@ class Companion:
                 self._hover(float(msg.param_value))
         elif mtype == "STATUSTEXT":
             self._do(ev.StatusText(msg.severity, msg.text))
+        elif mtype == "SYSTEM_TIME" and self.peers is not None:
+            self.peers.on_system_time(msg.time_unix_usec, msg.time_boot_ms)
 
     def _readiness(self, hb) -> None:
         if self.phase is not Phase.READY:
@@ -311,6 +313,8 @@ class Companion:
         for msg_id in self.decoder.streams:
             self.link.set_message_interval(msg_id, self.watchdog.control_rate)
         self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2.0)
+        if self.peers is not None:  # the peers' shared time base (companion.peers.clock)
+            self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0)
         if self.profile.prearm_bit:  # ArduPilot streams only what is asked for
             self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0)
 

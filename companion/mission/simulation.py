@@ -53,6 +53,12 @@ class VehicleSitlSpec(_Strict):
     # (PX4 SIH: ~40 s; ArduCopter: its EKF origin, ~20-40 s); 0: at once
     ready_after_s: NonNegFloat | None = None
     estimator: EstimatorSpec | None = None
+    # the autopilot's own clock against true time, in real time only (lockstep: one
+    # clock): its time since boot (time_boot_ms, every time stamp) runs at
+    # (1 + clock_drift_ppm 1e-6) and is clock_offset_s ahead (booted that much
+    # earlier); SYSTEM_TIME's UNIX time stays true (GPS), so companions can share it
+    clock_offset_s: NonNegFloat | None = None
+    clock_drift_ppm: Annotated[float, Field(ge=-1000, le=1000)] | None = None
 
 
 class SitlSpec(VehicleSitlSpec):

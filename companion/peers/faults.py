@@ -40,9 +40,9 @@ class PartitionedPeers:
     def published(self) -> int:
         return self.inner.published
 
-    def publish(self, time_us: int, position, velocity) -> None:
+    def publish(self, time_us: int, position, velocity, stamp=None) -> None:
         if not self._partitioned_at(time_us * 1e-6):
-            self.inner.publish(time_us, position, velocity)
+            self.inner.publish(time_us, position, velocity, stamp)
 
     def pump(self, now: float) -> None:
         cut = self._partitioned_at(now)

@@ -17,6 +17,7 @@ from companion.core.step import Surroundings
 from companion.frames import quat_to_rotation
 from companion.logs import LimitFilter
 from companion.model import displaced_point, displaced_point_velocity
+from companion.peers.clock import AUTOPILOT, BASE_NAMES, UNIX, UnixClock
 from companion.peers.table import AgeHistogram, shares_state_at
 from companion.state import VehicleState
 
@@ -42,7 +43,28 @@ class PeerExchange:
         self.wait_in_lockstep = wait_in_lockstep
         self.timeout_s = lockstep_timeout_s
         self.wait_timeouts = 0
-        self.ages = AgeHistogram()  # real time: own time - peer's stamp of the data used
+        self.ages = AgeHistogram()  # real time: own time - the time of the peer's data used
+        if self.table.clock is None:  # fed SYSTEM_TIME by the companion (on_system_time)
+            self.table.clock = UnixClock()
+        self.clock = self.table.clock
+        self.time_base = None  # the base of own stamps, once the first is published
+
+    def on_system_time(self, time_unix_usec: int, time_boot_ms: int) -> None:
+        """The autopilot's SYSTEM_TIME: learn UNIX minus autopilot time."""
+        self.clock.feed(time_unix_usec, time_boot_ms)
+
+    def _stamp(self, time_us: int) -> tuple:
+        """Own stamp of autopilot time ``time_us``: UNIX time once known, else autopilot time."""
+        clock = self.clock
+        stamp = (clock.to_unix_us(time_us), UNIX) if clock.known else (time_us, AUTOPILOT)
+        if stamp[1] != self.time_base:
+            self.time_base = stamp[1]
+            if stamp[1] == UNIX:
+                log.info("peer time base: UNIX time from SYSTEM_TIME (%s)", clock.describe())
+            else:
+                log.info("peer time base: autopilot time until SYSTEM_TIME gives a UNIX time (peer "
+                         "data ages taken from arrival; exact only where all autopilots share one clock)")
+        return stamp
 
     def missing(self) -> tuple:
         """The mission's peers not heard from yet (sorted)."""
@@ -56,7 +78,8 @@ class PeerExchange:
         if share:
             R = quat_to_rotation(s.attitude)
             self.source.publish(time_us, displaced_point(self.delta, s.position, R),
-                                displaced_point_velocity(self.delta, R, s.velocity_body, s.rates))
+                                displaced_point_velocity(self.delta, R, s.velocity_body, s.rates),
+                                self._stamp(time_us))
         if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
             self.source.pump(s.time_s)
         elif self.lockstep and self.wait_in_lockstep:  # use the peers' states of this same step
@@ -66,11 +89,11 @@ class PeerExchange:
                 log.warning("lockstep: no state of %s for t=%.3f s within %g s wall (count %d)",
                             table.missing_states(time_us, table.alive), s.time_s, self.timeout_s,
                             self.wait_timeouts, extra={"decades": "lockstep timeout"})
-        else:  # real time: the freshest state; its age (same time base assumed) is logged
+        else:  # real time: the freshest state; its age (in the shared base, else since arrival)
             self.source.pump(s.time_s)
             if in_control:  # the ages of the data the control uses
                 for rec in table.peers.values():
-                    self.ages.add(s.time_s - rec.state.time_us * 1e-6)
+                    self.ages.add(s.time_s - rec.received_at)
         table.note_status_changes(s.time_s)
         for kind, pid in table.events:
             log.info("peer %s: %s", pid, kind)
@@ -86,8 +109,11 @@ class PeerExchange:
         ages = self.ages
         return {"dropped": dict(self.table.dropped), "lockstep_timeouts": self.wait_timeouts,
                 "published": self.source.published, "seen": sorted(self.table.peers),
-                "age_p50_s": ages.percentile(50),
-                "age_max_s": float(ages.max_s) if ages.count else None}
+                "age_p50_s": ages.percentile(50), "age_p99_s": ages.percentile(99),
+                "age_max_s": float(ages.max_s) if ages.count else None,
+                "time_base": None if self.time_base is None else BASE_NAMES[self.time_base],
+                "clock": {"samples": self.clock.samples, "ignored": self.clock.ignored,
+                          "jumps": self.clock.jumps, "drift_ppm": self.clock.slope * 1e6}}
 
     def log_summary(self) -> None:
         log.info("peer payloads dropped: %s; lockstep waits timed out: %d",

@@ -1,11 +1,15 @@
 """What a companion knows of its peers, and the safety policy for stale data.
 
-Pure: times are the companion's own autopilot clock when a sample arrived
-(so peers' clocks need not agree). Policy, per peer:
+Pure: times are the companion's own autopilot clock. A sample's time is its
+stamp where the clocks can be compared: both in UNIX time (the shared base,
+:mod:`companion.peers.clock`), mapped into own autopilot time with the own
+clock's offset; else (a peer on its autopilot time, payload version 1, or no
+UNIX time here yet) the time it arrived. Never later than its arrival.
+Policy, per peer:
 
 - **fresh** (last sample younger than ``stale_after_s``): avoided at its
   reported p_o, carried along its reported velocity for the time since the
-  sample arrived, with the mission's sphere radius d;
+  sample was taken, with the mission's sphere radius d;
 - **stale** (no sample for longer): still avoided where that carries it at
   ``stale_after_s``, with the radius grown by ``speed_bound`` times the time
   beyond (as far as it could have moved);
@@ -22,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.peers.clock import AUTOPILOT, UNIX, UnixClock
 from companion.peers.codec import PayloadError, PeerState, decode
 
 
@@ -64,7 +69,7 @@ class AgeHistogram:
 @dataclass
 class PeerRecord:
     state: PeerState
-    received_at: float  # own autopilot time, s
+    received_at: float  # own autopilot time of the sample (its stamp mapped, or its arrival), s
     alive: bool = True
 
 
@@ -74,6 +79,7 @@ class PeerTable:
     stale_after_s: float = 0.5
     lost_after_s: float = 3.0
     speed_bound: float = 3.5  # m/s, how fast a peer may move while unheard
+    clock: UnixClock | None = None  # own autopilot -> UNIX time, once SYSTEM_TIME gave it
     peers: dict[str, PeerRecord] = field(default_factory=dict)
     alive: set = field(default_factory=set)
     dropped: dict[str, int] = field(default_factory=dict)
@@ -109,8 +115,18 @@ class PeerTable:
         if rec is not None and state.time_us < rec.state.time_us:
             self.note_dropped("out_of_order")
             return None
-        self.peers[key_id] = PeerRecord(state, now, alive=True)
+        self.peers[key_id] = PeerRecord(state, self.sample_time(state, now), alive=True)
         return state
+
+    def sample_time(self, state: PeerState, now: float) -> float:
+        """Own autopilot time (s) of a sample arriving at ``now``: its UNIX stamp mapped
+        with own clock's offset, never later than ``now``; its arrival where the clocks
+        cannot be compared. Exactly ``now`` when it is this very instant's (lockstep)."""
+        clock = self.clock
+        if state.time_base != UNIX or clock is None or not clock.known:
+            return now
+        lag_us = clock.to_unix_us(int(round(now * 1e6))) - state.time_us
+        return now if lag_us <= 0 else now - lag_us * 1e-6
 
     def avoidance_set(self, now: float, d: float):
         """(positions (k, 3), radii (k,), ids, velocities (k, 3)) of the peers to avoid now."""
@@ -146,6 +162,16 @@ class PeerTable:
             self._status[pid] = status
 
     def missing_states(self, time_us: int, ids) -> list[str]:
-        """Those of ``ids`` with no sample stamped ``time_us`` or later yet (lockstep)."""
-        return sorted(pid for pid in ids
-                      if pid not in self.peers or self.peers[pid].state.time_us < time_us)
+        """Those of ``ids`` with no sample of own autopilot time ``time_us`` or later yet
+        (lockstep: one clock, so a peer's autopilot stamp is comparable too)."""
+        clock = self.clock
+        unix_us = clock.to_unix_us(time_us) if clock is not None and clock.known else None
+
+        def behind(rec: PeerRecord) -> bool:
+            st = rec.state
+            if st.time_base == AUTOPILOT:
+                return st.time_us < time_us
+            if unix_us is not None:
+                return st.time_us < unix_us
+            return rec.received_at < time_us * 1e-6 - 5e-7  # arrival, to the microsecond
+        return sorted(pid for pid in ids if pid not in self.peers or behind(self.peers[pid]))

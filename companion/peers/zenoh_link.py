@@ -20,6 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+from companion.peers.clock import AUTOPILOT
 from companion.peers.codec import encode
 from companion.peers.table import PeerTable
 
@@ -99,9 +100,12 @@ class ZenohPeers:
     def published(self) -> int:
         return self._seq
 
-    def publish(self, time_us: int, position, velocity) -> None:
+    def publish(self, time_us: int, position, velocity, stamp=None) -> None:
+        """The state of own autopilot time ``time_us``, stamped ``stamp`` = (µs, time base)
+        (None: ``time_us`` in autopilot time)."""
         self._seq += 1
-        self._pub.put(encode(self.table.own_id, self._seq, time_us, position, velocity))
+        stamp_us, base = (time_us, AUTOPILOT) if stamp is None else stamp
+        self._pub.put(encode(self.table.own_id, self._seq, stamp_us, position, velocity, base))
 
     def take(self):
         """The queued samples, oldest first, as ``(kind, peer id, data)``: ``("state", id,

@@ -18,6 +18,8 @@ class VehicleSetup:
     autopilot: str  # "px4" | "ardupilot"
     ready_after_s: float
     estimator: EstimatorSpec
+    clock_offset_s: float = 0.0  # the autopilot clock ahead of true time (real time only)
+    clock_drift_ppm: float = 0.0  # its rate error
 
 
 def true_airframe(mission) -> Airframe:
@@ -47,7 +49,8 @@ def vehicle_setups(mission, autopilot: str | None = None) -> list[VehicleSetup]:
                     return value
             return default
         ap = (own.autopilot if own is not None else None) or autopilot or spec.autopilot or "px4"
-        out.append(VehicleSetup(ap, float(pick("ready_after_s", 0.0)), pick("estimator", EstimatorSpec())))
+        out.append(VehicleSetup(ap, float(pick("ready_after_s", 0.0)), pick("estimator", EstimatorSpec()),
+                                float(pick("clock_offset_s", 0.0)), float(pick("clock_drift_ppm", 0.0))))
     return out
 
 

@@ -47,7 +47,7 @@ class Heartbeats:
     def handle(self, ep, msg) -> None:
         if msg.get_type() == "TIMESYNC":
             if msg.tc1 == 0:  # a request: answer with our time
-                self.s.transport.send(ep, mavlink.MAVLink_timesync_message(int(self.s.t * 1e9), msg.ts1))
+                self.s.transport.send(ep, mavlink.MAVLink_timesync_message(self.s.boot_us(ep.index) * 1000, msg.ts1))
         elif msg.type == mavlink.MAV_TYPE_GCS:  # PX4 sends STATUSTEXT only where a GCS is heard
             ep.gcs_heard_t = self.s.t
         elif msg.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER and not ep.gcs:  # companions gate lockstep

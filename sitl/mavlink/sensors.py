@@ -36,7 +36,7 @@ def global_position(s, ep):
     v = ned_velocity(x)
     hdg = (math.degrees(euler_from_rotation(quat_to_rotation(x[Q]))[2]) % 360.0) * 100
     return mavlink.MAVLink_global_position_int_message(
-        s.time_boot_ms, lat, lon, alt, int(round((s.origin_ned[ep.index, 2] - x[Z]) * 1000)),
+        s.boot_ms(ep.index), lat, lon, alt, int(round((s.origin_ned[ep.index, 2] - x[Z]) * 1000)),
         int(v[0] * 100), int(v[1] * 100), int(v[2] * 100), int(hdg) % 36000)
 
 
@@ -45,7 +45,7 @@ def gps_global_origin(s, ep):
     if not s.autopilots[ep.index].ready(s.t):
         return None
     lat, lon, alt = grid(s.origins[ep.index])
-    return mavlink.MAVLink_gps_global_origin_message(lat, lon, alt, int(s.t * 1e6))
+    return mavlink.MAVLink_gps_global_origin_message(lat, lon, alt, s.boot_us(ep.index))
 
 
 def highres_imu(s, ep):
@@ -59,14 +59,14 @@ def highres_imu(s, ep):
     mag = R.T @ MAGNETIC_FIELD_NED_GAUSS
     amsl = s.home[2] - x[Z]
     pressure = SEA_LEVEL_HPA * (1 - 2.25577e-5 * amsl) ** 5.25588
-    return mavlink.MAVLink_highres_imu_message(int(s.t * 1e6), *f, *x[W], *mag, pressure,
+    return mavlink.MAVLink_highres_imu_message(s.boot_us(ep.index), *f, *x[W], *mag, pressure,
                                                0.0, amsl, 25.0, 0x1FFF, 0)
 
 
 def altitude(s, ep):
     z = s.x[ep.index, Z]
     amsl = s.home[2] - z
-    return mavlink.MAVLink_altitude_message(int(s.t * 1e6), amsl, amsl, -z, -z, -z, -z)
+    return mavlink.MAVLink_altitude_message(s.boot_us(ep.index), amsl, amsl, -z, -z, -z, -z)
 
 
 def home_position(s, ep):
@@ -74,4 +74,4 @@ def home_position(s, ep):
     start = s.mission.vehicles[ep.index].start
     la, lo, al = grid(geodetic(s.home, start))
     return mavlink.MAVLink_home_position_message(la, lo, al, *(start - s.origin_ned[ep.index]),
-                                                 [1, 0, 0, 0], 0, 0, 0, int(s.t * 1e6))
+                                                 [1, 0, 0, 0], 0, 0, 0, s.boot_us(ep.index))

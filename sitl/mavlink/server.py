@@ -73,6 +73,7 @@ class SitlServer:
         self.estimator = Estimator(mission, self.setups)
         self.tick = 0
         self.boot_wall = time.time()
+        self._boot_unix_us = int(self.boot_wall) * 1_000_000
         self.faults = FaultSchedule(mission)
         self.mission_t0 = None  # autopilot time at which mission time starts; faults wait for it
         self.x_meas = self.x  # the state as the telemetry reports it (noise faults)
@@ -135,6 +136,29 @@ class SitlServer:
     @property
     def time_boot_ms(self) -> int:
         return int(round(self.t * 1000))
+
+    def boot_us(self, i: int) -> int:
+        """Vehicle ``i``'s autopilot time (µs): true time in lockstep and by default, else its
+        own clock (``sitl.vehicles.<id>.clock_offset_s`` / ``clock_drift_ppm``)."""
+        su = self.setups[i]
+        if self.lockstep or (su.clock_offset_s == 0.0 and su.clock_drift_ppm == 0.0):
+            return int(self.t * 1e6)
+        return int(round((su.clock_offset_s + self.t * (1.0 + su.clock_drift_ppm * 1e-6)) * 1e6))
+
+    def boot_ms(self, i: int) -> int:
+        """Vehicle ``i``'s time_boot_ms (see :meth:`boot_us`)."""
+        su = self.setups[i]
+        if self.lockstep or (su.clock_offset_s == 0.0 and su.clock_drift_ppm == 0.0):
+            return self.time_boot_ms
+        return int(round(self.boot_us(i) / 1000))
+
+    @property
+    def unix_us(self) -> int:
+        """SYSTEM_TIME's UNIX time (µs), true for every vehicle: in lockstep a whole number
+        of µs from the boot second on, so a companion's offset is exact."""
+        if self.lockstep:
+            return self._boot_unix_us + self.time_boot_ms * 1000
+        return self._boot_unix_us + int(round(self.t * 1e6))
 
     def close(self) -> None:
         self.transport.close()

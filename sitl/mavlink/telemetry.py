@@ -129,12 +129,12 @@ def _sys_status(s, ep):
 def _attitude(s, ep):
     x = s.x_meas[ep.index]
     r, p, y = euler_from_rotation(quat_to_rotation(x[Q]))
-    return mavlink.MAVLink_attitude_message(s.time_boot_ms, r, p, y, *x[W])
+    return mavlink.MAVLink_attitude_message(s.boot_ms(ep.index), r, p, y, *x[W])
 
 
 def _attitude_quaternion(s, ep):
     x = s.x_meas[ep.index]
-    return mavlink.MAVLink_attitude_quaternion_message(s.time_boot_ms, *x[Q], *x[W], [0, 0, 0, 0])
+    return mavlink.MAVLink_attitude_quaternion_message(s.boot_ms(ep.index), *x[Q], *x[W], [0, 0, 0, 0])
 
 
 def _local_position(s, ep):
@@ -142,7 +142,7 @@ def _local_position(s, ep):
     if getattr(ap, "POSITION_NEEDS_ORIGIN", False) and not ap.ready(s.t):
         return None
     x = s.x_meas[ep.index]
-    return mavlink.MAVLink_local_position_ned_message(s.time_boot_ms, *(x[P] - s.origin_ned[ep.index]),
+    return mavlink.MAVLink_local_position_ned_message(s.boot_ms(ep.index), *(x[P] - s.origin_ned[ep.index]),
                                                       *ned_velocity(x))
 
 
@@ -154,7 +154,7 @@ def _odometry(s, ep):
     x = s.x_meas[ep.index]
     no_covariance = [float("nan")] + [0.0] * 20
     return mavlink.MAVLink_odometry_message(
-        int(s.t * 1e6), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *(x[P] - s.origin_ned[ep.index]),
+        s.boot_us(ep.index), mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, *(x[P] - s.origin_ned[ep.index]),
         list(x[Q]), *x[V],
         *x[W], no_covariance, no_covariance, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
@@ -167,11 +167,11 @@ def _autopilot_version(s, ep):
 
 
 def _system_time(s, ep):
-    return mavlink.MAVLink_system_time_message(int((s.boot_wall + s.t) * 1e6), s.time_boot_ms)
+    return mavlink.MAVLink_system_time_message(s.unix_us, s.boot_ms(ep.index))
 
 
 def _timesync(s, ep):
-    return mavlink.MAVLink_timesync_message(0, int(s.t * 1e9))
+    return mavlink.MAVLink_timesync_message(0, s.boot_us(ep.index) * 1000)
 
 
 BUILDERS = {

@@ -436,3 +436,33 @@ def test_reconfiguration_survives_loss_and_latency(tmp_path):
     assert all(v["final_error_m"] < 0.2 for v in s["vehicles"].values())
     assert all(p["min_distance_m"] >= 8.5 for k, p in s["pairs"].items() if k != "Q1-Q2")
     assert all(link["sitl"]["lockstep_timeouts"] == 0 for link in s["links"].values())
+
+
+def test_peers_share_unix_time_across_autopilot_clocks_10_s_apart_drifting_100_ppm(tmp_path):
+    """Each SITL autopilot on its own clock (Q2 booted 10 s earlier and 100 ppm fast): peer
+    states are stamped in UNIX time from SYSTEM_TIME, so they are never stale."""
+    d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
+    d["vehicles"] = [{"id": "Q1", "start": [0.0, -4.0, 0.0], "goal": [0.0, 4.0, 3.0]},
+                     {"id": "Q2", "start": [0.5, 4.0, 0.0], "goal": [0.5, -4.0, 3.0]}]
+    d["nsb"]["d_m"] = 2.0
+    d["simulation"]["duration_s"] = 12.0
+    d["success"] = {"goal_tolerance_m": None}
+    d["sitl"] = {"vehicles": {"Q2": {"clock_offset_s": 10.0, "clock_drift_ppm": 100.0}}}
+    mission = tmp_path / "clocks.yaml"
+    mission.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", mission, "--speed", "2", "--out", tmp_path / "m", "--port-base", free_port_base())
+    assert r.returncode == 0, r.stderr[-3000:]
+    s = json.loads((tmp_path / "m" / "summary.json").read_text())
+    for vid, link in s["links"].items():
+        peers = link["companion"]["peers"]
+        assert peers["time_base"] == "UNIX time" and peers["clock"]["samples"] >= 5, peers
+        # on autopilot time the ages would be 10 s off; in flight, typically a control step
+        # old, fresher than stale_after_s (0.5 s) at p99 (a loaded host may stall a step)
+        assert 0.0 <= peers["age_p50_s"] <= 0.05 and peers["age_p99_s"] < 0.5, peers
+        assert peers["age_max_s"] < 4.0, peers
+        log = (tmp_path / "m" / f"companion_{vid}.log").read_text()
+        assert "peer time base: UNIX time from SYSTEM_TIME" in log and ": lost" not in log
+    a, b = positions(tmp_path / "m" / "Q1.csv"), positions(tmp_path / "m" / "Q2.csv")
+    n = min(len(a), len(b))
+    # with equal clocks this crossing passes at 1.56 m (0.78 d); a stale or misplaced peer less
+    assert np.min(np.linalg.norm(a[:n] - b[:n], axis=1)) >= 0.6 * 2.0

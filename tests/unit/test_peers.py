@@ -3,15 +3,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.peers.codec import SIZE, PayloadError, decode, encode
+from companion.peers.clock import AUTOPILOT, UNIX, UnixClock
+from companion.peers.codec import FORMAT_V1, SIZE, PayloadError, decode, encode
 from companion.peers.table import PeerTable
 
 
 def test_payload_round_trip_and_size():
     data = encode("Q2", 7, 1_234_567, [1.0, 2.0, -3.0], [0.1, 0.2, 0.3])
-    assert len(data) == SIZE == 80
+    assert len(data) == SIZE == 81
     s = decode(data, "Q2")
-    assert s.vehicle_id == "Q2" and s.seq == 7 and s.time_us == 1_234_567
+    assert s.vehicle_id == "Q2" and s.seq == 7 and s.time_us == 1_234_567 and s.time_base == AUTOPILOT
+    assert decode(encode("Q2", 7, 5, [0, 0, 0], [0, 0, 0], UNIX), "Q2").time_base == UNIX
     assert np.allclose(s.position, [1, 2, -3]) and np.allclose(s.velocity, [0.1, 0.2, 0.3])
 
 
@@ -20,6 +22,8 @@ def test_payload_round_trip_and_size():
     (lambda b: b"XX" + b[2:], "bad_magic"),
     (lambda b: b[:2] + bytes([9]) + b[3:], "bad_version"),
     (lambda b: b[:3] + bytes([1]) + b[4:], "bad_frame"),
+    (lambda b: b[:-1] + bytes([7]), "bad_time_base"),
+    (lambda b: b[:2] + bytes([1]) + b[3:], "bad_size"),  # version 1 is 80 bytes
 ])
 def test_bad_payloads_are_rejected_with_a_reason(mutate, reason):
     data = encode("Q2", 1, 0, [0, 0, 0], [0, 0, 0])
@@ -131,7 +135,7 @@ class _Source:  # a peer source with ZenohPeers' interface, fed by hand
         self.queue, self.sent = [], []
         self.published = 0
 
-    def publish(self, time_us, position, velocity):
+    def publish(self, time_us, position, velocity, stamp=None):
         self.sent.append(time_us)
         self.published += 1
 
@@ -161,3 +165,50 @@ def test_a_partition_window_cuts_states_both_ways_but_not_tokens():
     assert peers.table.alive == {"Q2", "Q3"}
     peers.publish(4_000_000, [0, 0, 0], [0, 0, 0])  # 3.0 s: over
     assert inner.sent == [2_999_000, 4_000_000] and peers.published == 2
+
+
+def test_version_1_payloads_are_still_read_as_autopilot_time():
+    old = FORMAT_V1.pack(b"QS", 1, 0, b"Q2", 4, 2_500_000, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+    s = decode(old, "Q2")
+    assert s.time_base == AUTOPILOT and s.time_us == 2_500_000 and np.allclose(s.position, [1, 2, 3])
+
+
+def test_the_clock_learns_offset_and_drift_and_ignores_no_gps_time():
+    c = UnixClock()
+    assert not c.feed(0, 1000) and not c.known and c.ignored == 1  # no GPS time yet
+    unix0 = 1_700_000_000_000_000
+    rng = np.random.default_rng(1)
+    for k in range(120):  # 1 Hz; the autopilot clock runs 100 ppm fast and booted 10 s early
+        true_us = k * 1_000_000 + int(rng.integers(0, 900))
+        boot_ms = int((10e6 + true_us * (1 + 100e-6)) // 1000)  # truncated to the ms
+        unix = unix0 + true_us + (30_000_000 if k == 50 else 0)  # one bad sample
+        c.feed(unix, boot_ms)
+    assert c.known and c.slope * 1e6 == pytest.approx(-100, abs=5)
+    boot_us = int(10e6 + 130e6 * (1 + 100e-6))
+    assert abs(c.to_unix_us(boot_us) - (unix0 + 130_000_000)) < 1500  # within the ms quantisation
+
+
+def test_the_clock_is_exact_on_one_offset_and_follows_a_jump():
+    c = UnixClock()
+    for k in range(10):
+        c.feed(1_000_000_000 + k * 1_000_000, k * 1000)
+    assert c.slope == 0.0 and c.to_unix_us(123_456) == 1_000_123_456  # exact (lockstep)
+    for k in range(10, 14):  # the UNIX time was set 100 s on
+        c.feed(1_100_000_000 + k * 1_000_000, k * 1000)
+    assert c.jumps == 1 and c.to_unix_us(14_000_000) == 1_114_000_000
+
+
+def test_peer_times_in_unix_time_are_mapped_into_own_autopilot_time():
+    t = PeerTable("Q1", stale_after_s=0.5, lost_after_s=3.0)
+    t.clock = UnixClock()
+    t.clock.feed(5_000_000_000, 10_000)  # own autopilot 10 s = UNIX 5000 s
+    # a peer booted 10 s later: its sample at UNIX 5000.5 s, 30 ms before it arrives
+    t.on_payload("Q2", encode("Q2", 1, 4_990_500_000, [5, 0, 0], [1, 0, 0], UNIX), 10.53)
+    assert t.peers["Q2"].received_at == pytest.approx(0.5) and t.status("Q2", 10.53) == "lost"  # 10 s old
+    t.on_payload("Q2", encode("Q2", 2, 5_000_500_000, [5, 0, 0], [1, 0, 0], UNIX), 10.53)
+    assert t.peers["Q2"].received_at == pytest.approx(10.5) and t.status("Q2", 10.53) == "fresh"
+    pos, _, _, _ = t.avoidance_set(10.53, d=1.0)
+    assert np.allclose(pos, [[5.03, 0, 0]])  # carried from the sample's time, not its arrival
+    assert t.missing_states(10_500_000, ["Q2"]) == [] and t.missing_states(10_510_000, ["Q2"]) == ["Q2"]
+    t.on_payload("Q3", encode("Q3", 1, 99, [0, 0, 0], [0, 0, 0]), 10.6)  # autopilot time: arrival
+    assert t.peers["Q3"].received_at == 10.6
