@@ -50,7 +50,7 @@ def run(args) -> int:
     from companion import logs
     from companion.core.phases import EXIT_BAD_INPUT
     from companion.mission import MissionError, load_mission
-    from companion.process import run_companion
+    from companion.launch import run_companion
 
     try:
         mission = load_mission(args.mission)

@@ -1,5 +1,6 @@
-"""The companion process: wires the MAVLink shell, the peers shell and the pure
-core (the phase machine and the control step); signals and exit codes.
+"""The companion of one vehicle: the MAVLink shell, the peers shell and the pure
+core (the phase machine and the control step) wired together; the ready phase's
+inputs are in :mod:`companion.ready`, the start-up wiring in :mod:`companion.launch`.
 
 Runs on the autopilot's clock: every control step is triggered by a state
 message and stamped with its time, so lockstep (faster than real time) and
@@ -9,34 +10,29 @@ that the autopilot has gone silent.
 
 from __future__ import annotations
 
-import dataclasses
-import gc
-import json
 import logging
-import os
 import time
 
 import numpy as np
 
 from companion.core import events as ev
-from companion.core.checks import ClimbCheck, VehicleVerdict, hover_check, start_check
+from companion.core.checks import ClimbCheck, VehicleVerdict
 from companion.core.events import OutputNotFinite, RateClipped
 from companion.core.limits import MAX_RATE_RAD_S
-from companion.core.phases import EXIT_BAD_INPUT, EXIT_LINK, Phase, PhaseConfig, PhaseMachine
-from companion.mission.simulation import simulation_requests
+from companion.core.phases import Phase, PhaseConfig, PhaseMachine
 from companion.core.step import ControlCore, Surroundings
 from companion.link.commands import CommandProtocol
 from companion.link.decode import INVALID, StateDecoder
-from companion.link.mavlink import LinkError, MavlinkLink
+from companion.link.mavlink import MavlinkLink
 from companion.link.mavlink_codec import mavlink
 from companion.link.profiles import PROFILES, TYPE_MASK_BODY_RATES
 from companion.link.watchdog import StreamWatchdog
 from companion.logs import LimitFilter
-from companion.frames import GRAVITY
 from companion.model import airborne
 from companion.state import VehicleState
 from companion.swarm_frame import Geodetic, OriginFinder, SwarmFrame
 from companion.procmem import memory_mb
+from companion.ready import ReadyInputs
 
 log = logging.getLogger(__name__)
 log.addFilter(LimitFilter())
@@ -45,7 +41,7 @@ AUTOPILOT_LOSS_S = 3.0
 TICK_S = 0.25  # wall: how often deadlines are looked at
 
 
-class Companion:
+class Companion(ReadyInputs):
     """One vehicle: MAVLink in -> swarm frame -> peers -> core -> setpoint out."""
 
     def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
@@ -158,51 +154,6 @@ class Companion:
         elif mtype == "SYSTEM_TIME" and self.peers is not None:
             self.peers.on_system_time(msg.time_unix_usec, msg.time_boot_ms)
 
-    def _readiness(self, hb) -> None:
-        if self.phase is not Phase.READY:
-            return
-        if self.profile.prearm_bit and not self._sys_status_seen:
-            ok, text = False, "no SYS_STATUS yet"
-        else:
-            ok, text = self.profile.ready(hb.system_status, self._prearm)
-        self._do(ev.Condition("autopilot", True if ok else None,
-                              f"autopilot ready to arm ({text})" if ok else f"autopilot not ready to arm: {text}"))
-
-    def _hover(self, value: float) -> None:
-        af = self.mission.airframe
-        v = hover_check(self.profile.hover_param, value, af.name, af.hover_thrust_fraction,
-                        self.policy.hover_thrust_tolerance, self.policy.thrust_calibration)
-        self._hover_done = True
-        if v.ok and v.calibrate_to is not None:
-            self.core.rate_model = dataclasses.replace(self.core.rate_model,
-                                                       max_thrust=af.mass * GRAVITY / v.calibrate_to)
-        self._do(ev.Condition("hover", v.ok, v.text))
-
-    def _origin_message(self, msg, mtype: str) -> None:
-        f = self.origins
-        if mtype == "GPS_GLOBAL_ORIGIN":
-            new = f.gps_global_origin(msg.latitude, msg.longitude, msg.altitude)
-        elif mtype == "HOME_POSITION":
-            new = f.home_position(msg.latitude, msg.longitude, msg.altitude, msg.x, msg.y, msg.z)
-        elif mtype == "LOCAL_POSITION_NED":
-            f.local_position(msg.time_boot_ms, msg.x, msg.y, msg.z)
-            return
-        else:
-            new = f.global_position(msg.time_boot_ms, msg.lat, msg.lon, msg.alt)
-        if new is None:
-            return
-        frame = SwarmFrame(self.swarm_origin, new.point)
-        where = f"local origin {new.point} ({new.source}): at {np.round(frame.offset, 3).tolist()} m in the swarm frame"
-        if self.phase not in (Phase.CONNECT, Phase.READY):  # aligned and checked: keep it
-            log.warning("%s; keeping the origin in use since the ready phase", where,
-                        extra={"once": "origin moved"})
-            return
-        self.frame = frame
-        self._origin_dz = float(frame.offset[2])
-        if "origin" in self.phases.state.met:
-            log.info("%s", where)
-        self._do(ev.Condition("origin", True, where))
-
     def on_state(self, s) -> None:
         if s.time_s <= self._last_state_t:
             return  # duplicate or reordered sample
@@ -232,24 +183,6 @@ class Companion:
         if self._ground_z is None:
             return bool(airborne(p_swarm))
         return bool(airborne(self.frame.to_local(p_swarm) - np.array([0.0, 0.0, self._ground_z])))
-
-    def _at_start(self, s):
-        """In the ready phase, every sample: the vehicle at rest against its mission start
-        (aligning its height first, when the mission asks); the sample as aligned."""
-        if self.policy.align_height_at_start:
-            dz = float(self.vehicle.start[2] - s.position[2])
-            if dz != 0.0:
-                self.frame.offset = self.frame.offset + np.array([0.0, 0.0, dz])
-                s = VehicleState(s.time_s, s.position + np.array([0.0, 0.0, dz]), s.attitude,
-                                 s.velocity_body, s.rates)
-            self._height_aligned = dz
-        ok, text = start_check(self.vehicle.id, s.position, self.vehicle.start, self.policy.start_tolerance_m)
-        if not ok:  # the estimate may still be settling: wait (refused at the ready deadline)
-            ok = None
-        elif self.policy.align_height_at_start:
-            text += f"; height aligned to the start by {self.frame.offset[2] - self._origin_dz:+.3f} m"
-        self._do(ev.Condition("start", ok, text))
-        return s
 
     # -- what the phase machine asks for ----------------------------------------
     def _do(self, event, s=None) -> None:
@@ -365,76 +298,3 @@ def _param_name(msg) -> str:
 
 
 _ORIGIN_MESSAGES = ("GPS_GLOBAL_ORIGIN", "HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
-
-
-def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
-                  profile: str = "px4", set_thrust_option: bool = False, stop=None,
-                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
-                  report_path=None, state_source: str = "auto", busy_wait_s: float = 0.0,
-                  signing_key_file=None, lockstep_wait: bool | None = None) -> int:
-    """Fly ``vehicle_id`` of the mission through ``connection``; the exit code.
-
-    ``signing_key_file`` and ``lockstep_wait`` default to what the mission's
-    simulation part asks of a companion of the bundled SITL (its signing key;
-    no wait for peers' states of a step where a fault may keep them away)."""
-    sim = simulation_requests(mission, vehicle_id)
-    key_file = sim.signing_key_file if signing_key_file is None else signing_key_file
-    try:
-        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1,
-                           busy_wait_s=busy_wait_s)
-    except LinkError as exc:
-        log.error("%s", exc)
-        return EXIT_LINK
-    if key_file is not None:
-        from companion.link.signing import SigningKeyError, enable_signing, load_key
-        try:
-            enable_signing(link.conn.mav, load_key(key_file), link_id=mission.vehicle(vehicle_id).index)
-        except SigningKeyError as exc:
-            log.error("%s", exc)
-            link.close()
-            return EXIT_BAD_INPUT
-    peers = None
-    if zenoh_settings is not None and len(mission.vehicles) > 1:
-        try:
-            peers = _peer_exchange(mission, vehicle_id, zenoh_settings, lockstep,
-                                   sim.lockstep_wait if lockstep_wait is None else lockstep_wait,
-                                   sim.partitions)
-        except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
-            log.error("cannot open the Zenoh session: %s", exc)
-            link.close()
-            return EXIT_LINK
-    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
-                     peers=peers, state_source=state_source)
-    if peers is not None and sim.partitions:
-        peers.source.mission_start = lambda: comp.phases.state.t0
-    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
-    try:
-        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
-    except LinkError as exc:
-        log.error("%s on %s; is the autopilot running and sending to this endpoint?", exc, connection)
-        return EXIT_LINK
-    finally:
-        if peers is not None:
-            peers.log_summary()
-            peers.close()
-        link.close()
-        if report_path is not None:
-            tmp = f"{report_path}.tmp"
-            with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(comp.report(), f, indent=2)
-            os.replace(tmp, report_path)
-
-
-def _peer_exchange(mission, vehicle_id, settings, lockstep, wait, partitions):
-    from companion.peers.lockstep import PeerExchange
-    from companion.peers.table import PeerTable
-    from companion.peers.zenoh_link import ZenohPeers
-    f = mission.flight
-    z = f.zenoh
-    source = ZenohPeers(f.swarm, vehicle_id, settings,
-                        PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
-    if partitions:  # a test fault (the mission's simulation part): wrap the source
-        from companion.peers.faults import PartitionedPeers
-        source = PartitionedPeers(source, partitions, lambda: None)
-    return PeerExchange(source, set(mission.vehicle_ids) - {vehicle_id}, f.controller.delta_m,
-                        f.control_rate_hz, z.share_rate_hz, lockstep, wait, z.lockstep_timeout_s)

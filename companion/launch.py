@@ -1,0 +1,90 @@
+"""One vehicle's companion, wired: the MAVLink link (and its signing), the peers over
+Zenoh (wrapped by a test fault when the mission's simulation part asks), the
+:class:`companion.process.Companion`, and its report on exit."""
+
+from __future__ import annotations
+
+import gc
+import json
+import logging
+import os
+
+from companion.core.phases import EXIT_BAD_INPUT, EXIT_LINK
+from companion.link.mavlink import LinkError, MavlinkLink
+from companion.mission.simulation import simulation_requests
+from companion.process import Companion
+
+log = logging.getLogger("companion.process")
+
+
+def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
+                  profile: str = "px4", set_thrust_option: bool = False, stop=None,
+                  heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
+                  report_path=None, state_source: str = "auto", busy_wait_s: float = 0.0,
+                  signing_key_file=None, lockstep_wait: bool | None = None) -> int:
+    """Fly ``vehicle_id`` of the mission through ``connection``; the exit code.
+
+    ``signing_key_file`` and ``lockstep_wait`` default to what the mission's
+    simulation part asks of a companion of the bundled SITL (its signing key;
+    no wait for peers' states of a step where a fault may keep them away)."""
+    sim = simulation_requests(mission, vehicle_id)
+    key_file = sim.signing_key_file if signing_key_file is None else signing_key_file
+    try:
+        link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1,
+                           busy_wait_s=busy_wait_s)
+    except LinkError as exc:
+        log.error("%s", exc)
+        return EXIT_LINK
+    if key_file is not None:
+        from companion.link.signing import SigningKeyError, enable_signing, load_key
+        try:
+            enable_signing(link.conn.mav, load_key(key_file), link_id=mission.vehicle(vehicle_id).index)
+        except SigningKeyError as exc:
+            log.error("%s", exc)
+            link.close()
+            return EXIT_BAD_INPUT
+    peers = None
+    if zenoh_settings is not None and len(mission.vehicles) > 1:
+        try:
+            peers = _peer_exchange(mission, vehicle_id, zenoh_settings, lockstep,
+                                   sim.lockstep_wait if lockstep_wait is None else lockstep_wait,
+                                   sim.partitions)
+        except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
+            log.error("cannot open the Zenoh session: %s", exc)
+            link.close()
+            return EXIT_LINK
+    comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
+                     peers=peers, state_source=state_source)
+    if peers is not None and sim.partitions:
+        peers.source.mission_start = lambda: comp.phases.state.t0
+    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
+    try:
+        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
+    except LinkError as exc:
+        log.error("%s on %s; is the autopilot running and sending to this endpoint?", exc, connection)
+        return EXIT_LINK
+    finally:
+        if peers is not None:
+            peers.log_summary()
+            peers.close()
+        link.close()
+        if report_path is not None:
+            tmp = f"{report_path}.tmp"
+            with open(tmp, "w", encoding="utf-8") as f:
+                json.dump(comp.report(), f, indent=2)
+            os.replace(tmp, report_path)
+
+
+def _peer_exchange(mission, vehicle_id, settings, lockstep, wait, partitions):
+    from companion.peers.lockstep import PeerExchange
+    from companion.peers.table import PeerTable
+    from companion.peers.zenoh_link import ZenohPeers
+    f = mission.flight
+    z = f.zenoh
+    source = ZenohPeers(f.swarm, vehicle_id, settings,
+                        PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
+    if partitions:  # a test fault (the mission's simulation part): wrap the source
+        from companion.peers.faults import PartitionedPeers
+        source = PartitionedPeers(source, partitions, lambda: None)
+    return PeerExchange(source, set(mission.vehicle_ids) - {vehicle_id}, f.controller.delta_m,
+                        f.control_rate_hz, z.share_rate_hz, lockstep, wait, z.lockstep_timeout_s)
