@@ -28,8 +28,8 @@ BASE_NAMES = {AUTOPILOT: "autopilot time", UNIX: "UNIX time"}
 
 
 class UnixClock:
-    def __init__(self, window: int = 60, min_span_s: float = 20.0, jump_s: float = 0.5,
-                 jump_confirm: int = 3, max_drift_ppm: float = 2000.0):
+    def __init__(self, window: int = 60, min_span_s: float = 10.0, jump_s: float = 0.5,
+                 jump_confirm: int = 3, max_drift_ppm: float = 50000.0):
         self._samples: deque = deque(maxlen=window)  # (boot µs, offset µs)
         self._suspects: list = []  # samples far off the estimate, in a row
         self.min_span_us = int(min_span_s * 1e6)

@@ -188,6 +188,14 @@ def test_the_clock_learns_offset_and_drift_and_ignores_no_gps_time():
     assert abs(c.to_unix_us(boot_us) - (unix0 + 130_000_000)) < 1500  # within the ms quantisation
 
 
+def test_the_clock_follows_a_simulator_clock_one_percent_slow():
+    c = UnixClock()  # PX4 SIH on a loaded host: its clock ran 1.2 % slower than UNIX time
+    for k in range(60):
+        c.feed(1_000_000_000_000 + k * 1_000_000, int(k * 1000 * (1 - 0.012)))
+    assert c.slope * 1e6 == pytest.approx(12146, rel=1e-3)
+    assert abs(c.to_unix_us(int(60e6 * (1 - 0.012))) - 1_000_060_000_000) < 1500
+
+
 def test_the_clock_is_exact_on_one_offset_and_follows_a_jump():
     c = UnixClock()
     for k in range(10):

@@ -1,0 +1,50 @@
+# Two real PX4 v1.15.4 SITL instances with SIH (airframe 10040) swap places at 3 m up
+# with NSB avoidance (d = 3 m), then land. Instance 1 starts 10 s after instance 0, so
+# their autopilot clocks differ: peers share UNIX time from SYSTEM_TIME
+# (companion/peers/clock.py). Homes 4.1 m apart (SIH_LOC_LAT0/LON0):
+#   SIH_LOC_LAT0=45.4671160 SIH_LOC_LON0=-73.7578370 ~/.cache/quadswarm/px4_sih.sh 0 &
+#   sleep 10
+#   SIH_LOC_LAT0=45.4671250 SIH_LOC_LON0=-73.7577858 ~/.cache/quadswarm/px4_sih.sh 1 &
+#   quadswarm companion --mission mission_configs/px4_sih_swap.yaml --vehicle Q1 \
+#       --mavlink udpin:127.0.0.1:14540 --zenoh-listen tcp/127.0.0.1:7450 &
+#   quadswarm companion --mission mission_configs/px4_sih_swap.yaml --vehicle Q2 \
+#       --mavlink udpin:127.0.0.1:14541 --zenoh-listen tcp/127.0.0.1:7451 \
+#       --zenoh-connect tcp/127.0.0.1:7450
+# Positions are NED in the swarm frame at `origin`, instance 0's home; Q2's start is
+# instance 1's home there (its SIH_LOC_* on PX4's 1e-7 degree grid).
+# Flown twice on a 2-core host (2026-12-15): peer ages p50 <= 10 ms, p99 <= 23 ms in UNIX
+# time; pair >= 2.62 m (0.87 d) while both were engaged; final errors 0.43-0.53 m and tilt
+# up to 30 deg (missed: 0.3 m, 20 deg; PX4's clock ran 1.2 % behind UNIX time, i.e. the
+# host did not keep two SIH instances in real time). Each companion engages when its own
+# PX4 is ready, so Q1 starts about 10 s before Q2.
+name: px4_sih_swap
+description: PX4 SIH, two vehicles booted 10 s apart swap places with d = 3 m, land
+frame: ned
+swarm: sih_swap
+origin: {lat_deg: 45.4671160, lon_deg: -73.7578370, alt_m: 32.34}
+airframe:
+  name: px4_sih_quadx
+nsb:
+  mode: saturated
+  d_m: 3.0
+  s_max1_m_s: 1.0
+  s_max2_m_s: 1.0
+  circulation_m_s: 0.2
+vehicles:
+  - id: Q1
+    start: [0.0, 0.0, 0.0]
+    goal: [1.002, 3.997, -3.0]
+  - id: Q2
+    start: [1.002, 3.997, 0.0]
+    goal: [0.0, 0.0, -3.0]
+simulation:
+  duration_s: 40.0
+  control_rate_hz: 100
+companion:
+  ready_timeout_s: 150.0
+  align_height_at_start: true   # GPS altitude, and the estimate at rest, are metres off
+end_action: land
+success:
+  goal_tolerance_m: 0.3
+  min_pair_distance_m: 2.55     # 0.85 d
+  max_tilt_deg: 20.0
