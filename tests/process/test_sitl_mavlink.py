@@ -325,3 +325,18 @@ def test_a_ground_station_link_per_vehicle_as_px4_sitl(sitl_thread, port_base):
         assert server.transport.endpoints[1].counters.rx_commands == 0  # not through the offboard link
     finally:
         gcs.close()
+
+
+def test_a_vehicle_clock_offset_and_drift_apply_to_every_stamp_but_not_to_unix_time(sitl_thread, port_base):
+    sitl_thread(vehicles={"Q1": {"clock_offset_s": 10.0, "clock_drift_ppm": 1000.0}})
+    c = Client(port_base)
+    try:
+        first = c.expect("SYSTEM_TIME", timeout_s=10)
+        later = c.expect("SYSTEM_TIME", timeout_s=10, where=lambda m: m.time_unix_usec > first.time_unix_usec + 5e6)
+        odo = c.expect("ODOMETRY")
+    finally:
+        c.close()
+    true_s = (later.time_unix_usec - first.time_unix_usec) * 1e-6  # SYSTEM_TIME's UNIX time is true
+    assert first.time_boot_ms >= 10_000 and odo.time_usec >= 10_000_000  # booted 10 s early
+    ran_s = (later.time_boot_ms - first.time_boot_ms) * 1e-3  # its clock runs 1000 ppm fast
+    assert ran_s - true_s == pytest.approx(true_s * 1e-3, abs=2e-3)
