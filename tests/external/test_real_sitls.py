@@ -1,7 +1,7 @@
 """The shipped real-autopilot missions flown on the real SITLs, at real time (opt-in):
 
-    python -m pytest tests/external --px4-sih ~/.cache/quadswarm/px4_sih.sh \\
-        --arducopter-sitl ~/.cache/quadswarm/arducopter_sitl.sh [--sitl-instance 5]
+    python -m pytest tests/external --px4-sih docs/scripts/px4_sih.sh \\
+        --arducopter-sitl docs/scripts/arducopter_sitl.sh [--sitl-instance 5]
 
 Each test starts its SITL fresh (PX4 SIH is ready to arm about 40 s after it starts,
 ArduCopter about 40 s, once its EKF uses GPS) and checks the "Must show" figures of
