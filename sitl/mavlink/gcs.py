@@ -49,8 +49,3 @@ def open_gcs_endpoints(vehicle_ids, bind_address: str, port_base: int, remote_po
             ep.sock.close()
         raise
     return eps
-
-
-def gcs_port(ep: Endpoint) -> int:
-    """The local port a ground-station link sends from."""
-    return ep.sock.getsockname()[1]
