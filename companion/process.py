@@ -172,7 +172,7 @@ class Companion(ReadyInputs):
             s = self._at_start(s)
         missing = ()
         if self.peers is not None:
-            self.peers.exchange(s, self.phases.state.in_control)
+            self.peers.exchange(s, self.phases.state.in_control, self.phases.state.peer_status)
             missing = self.peers.missing()
         self._do(ev.Sample(s.time_s, missing, bool(up)), s)
 

@@ -11,8 +11,12 @@ each phase does; the machine itself is :mod:`companion.core.phases`. Pure.
   (ArduPilot's GUID_OPTIONS) read and right, set, or refused. Not all met
   within ``ready_timeout_s`` (wall, :class:`Tick`): refused, with what is missing.
 - **stream**: keep-alive setpoints (PX4 needs a stream before OFFBOARD) for
-  ``settle_s`` of autopilot time (``rejoin_after_s`` after a re-engagement)
-  and until every mission peer is heard (at most ``peer_wait_s``).
+  ``settle_s`` of autopilot time (``rejoin_after_s`` after a re-engagement);
+  then the swarm's start barrier: until every mission peer is heard and says
+  it is ready to fly or flying (its status in the peer payload,
+  :func:`peer_status`). Not within ``peer_wait_s``: refused on the ground,
+  exit 1 (``missing_peers: refuse``), or engaged without them, said once
+  (``engage``). A re-engagement does not wait.
 - **offboard**: the mode switch asked for; refused: back to stream.
 - **arm**: the arm command goes out at the next sample, before its setpoint
   (repeatable in lockstep); refused: asked again after ``arm_retry_s``,
@@ -49,6 +53,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 from companion.core.events import Changed, Command, SetThrustOption
+from companion.peers.codec import ENDING, FLYING, PREPARING, READY
 
 EXIT_DONE, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 ARM_RETRY_MAX_S = 8.0
@@ -78,7 +83,8 @@ class PhaseConfig:
     thrust_bit: int = 0
     may_set_thrust_option: bool = False
     settle_s: float = 1.0  # keep-alive streaming before the first offboard request
-    peer_wait_s: float = 20.0  # longest wait for the mission's peers before engaging
+    peer_wait_s: float = 20.0  # the start barrier's longest wait for the mission's peers
+    missing_peers: str = "refuse"  # then: "refuse" (exit 1, on the ground) or "engage" without them
     needs: tuple = ()  # Condition names to be met before streaming
     ready_timeout_s: float = 90.0  # wall
     arm_retry_s: float = 1.0
@@ -99,7 +105,8 @@ class PhaseConfig:
                    ready_timeout_s=c.ready_timeout_s, arm_retry_s=c.arm_retry_s,
                    arm_timeout_s=c.arm_timeout_s,
                    takeoff=profile.takeoff if c.takeoff == "auto" else c.takeoff,
-                   takeoff_timeout_s=c.takeoff_timeout_s, land_timeout_s=c.land_timeout_s)
+                   takeoff_timeout_s=c.takeoff_timeout_s, land_timeout_s=c.land_timeout_s,
+                   peer_wait_s=c.peer_wait_s, missing_peers=c.missing_peers)
 
 
 @dataclass(frozen=True)
@@ -122,6 +129,7 @@ class PhaseState:
     armed_s: float | None = None  # the arm ACK (take-off starts)
     rejoining: bool = False
     told_missing: bool = False
+    barrier_s: float | None = None  # the first sample waiting at the start barrier
     status_text: str | None = None  # the autopilot's last STATUSTEXT
     ending: str | None = None  # the end action asked for
     end_acked: bool = False
@@ -130,9 +138,19 @@ class PhaseState:
     stop_wall_s: float | None = None
 
     @property
+    def peer_status(self) -> int:
+        """What this phase tells the peers (the payload's status byte)."""
+        return _PEER_STATUS[self.phase]
+
+    @property
     def in_control(self) -> bool:
         """Armed in offboard: the controller's phases."""
         return self.phase in (Phase.TAKEOFF, Phase.ENGAGED)
+
+
+_PEER_STATUS = {Phase.CONNECT: PREPARING, Phase.READY: PREPARING, Phase.STREAM: READY,
+                Phase.OFFBOARD: READY, Phase.ARM: READY, Phase.TAKEOFF: FLYING, Phase.ENGAGED: FLYING,
+                Phase.ENDING: ENDING, Phase.DONE: ENDING}
 
 
 def _go(st: PhaseState, out: list, new: Phase, reason: str, **changes) -> PhaseState:

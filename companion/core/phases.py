@@ -106,14 +106,26 @@ def _on_tick(cfg, st, ev: Tick, out):
 
 
 def _peers_ready(cfg, st, ev: Sample, out) -> tuple[bool, PhaseState]:
-    if not ev.missing_peers:
+    """The swarm's start barrier: go once every mission peer is heard and ready to fly (or
+    flying); a re-engagement does not wait (the vehicle is in the air, its peers too)."""
+    if not ev.missing_peers or st.rejoining:
         return True, st
-    if ev.time_s - st.first_sample_s > cfg.peer_wait_s:
+    if st.barrier_s is None:
+        st = dataclasses.replace(st, barrier_s=ev.time_s)
+    if ev.time_s - st.barrier_s <= cfg.peer_wait_s:
+        return False, st
+    names = ", ".join(sorted(ev.missing_peers))
+    if cfg.missing_peers == "engage":
         if not st.told_missing:
-            out.append(Notice("peers missing", f"engaging without peers {sorted(ev.missing_peers)}"))
+            out.append(Notice("peers missing", f"engaging without peers {names} (not heard or not "
+                                               f"ready within {cfg.peer_wait_s:g} s; "
+                                               f"companion.missing_peers: engage)"))
             st = dataclasses.replace(st, told_missing=True)
         return True, st
-    return False, st
+    return False, _finish(st, out, f"peers {names} not heard or not ready to fly within "
+                                   f"{cfg.peer_wait_s:g} s: refusing to take off (wrong Zenoh credentials "
+                                   f"or endpoint? companion.missing_peers: engage flies without them)",
+                          exit_code=EXIT_ABORTED)
 
 
 def _arm_retry(cfg, st, ev: Sample, out) -> PhaseState:
@@ -145,6 +157,8 @@ def _on_sample(cfg, st, ev: Sample, out):
         wait = cfg.rejoin_after_s if st.rejoining else cfg.settle_s
         if ev.time_s - st.first_sample_s >= wait:
             ready, st = _peers_ready(cfg, st, ev, out)
+            if st.phase is Phase.DONE:
+                return st
             if ready:
                 st = _go(st, out, Phase.OFFBOARD, "requesting offboard")
                 out.append(Command("offboard"))

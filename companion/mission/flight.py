@@ -186,6 +186,11 @@ class CompanionSpec(_Strict):
     # Longest wait (wall seconds from the first heartbeat) for the autopilot to be ready:
     # its local origin, its hover thrust, its thrust option, ready to arm.
     ready_timeout_s: PositiveFloat = 90.0
+    # The swarm's start barrier: take off only once every mission peer is heard over Zenoh
+    # and ready to fly (or flying), waiting at most peer_wait_s of autopilot time; then
+    # missing_peers "refuse" stays on the ground (exit 1), "engage" flies without them.
+    peer_wait_s: PositiveFloat = 20.0
+    missing_peers: Literal["refuse", "engage"] = "refuse"
     # Arming refused: asked again after arm_retry_s, doubling up to 8 s, for arm_timeout_s
     # of autopilot time.
     arm_retry_s: PositiveFloat = 1.0

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 
+from companion.peers.codec import READY
 from companion.peers.zenoh_link import apply_sample
 
 log = logging.getLogger(__name__)
@@ -40,9 +41,9 @@ class PartitionedPeers:
     def published(self) -> int:
         return self.inner.published
 
-    def publish(self, time_us: int, position, velocity, stamp=None) -> None:
+    def publish(self, time_us: int, position, velocity, stamp=None, status: int = READY) -> None:
         if not self._partitioned_at(time_us * 1e-6):
-            self.inner.publish(time_us, position, velocity, stamp)
+            self.inner.publish(time_us, position, velocity, stamp, status)
 
     def pump(self, now: float) -> None:
         cut = self._partitioned_at(now)

@@ -18,6 +18,7 @@ from companion.frames import quat_to_rotation
 from companion.logs import LimitFilter
 from companion.model import displaced_point, displaced_point_velocity
 from companion.peers.clock import AUTOPILOT, BASE_NAMES, UNIX, UnixClock
+from companion.peers.codec import GOING, READY
 from companion.peers.table import AgeHistogram, shares_state_at
 from companion.state import VehicleState
 
@@ -67,11 +68,15 @@ class PeerExchange:
         return stamp
 
     def missing(self) -> tuple:
-        """The mission's peers not heard from yet (sorted)."""
-        return tuple(sorted(self.expected - self.table.alive))
+        """The mission's peers not heard from yet, or heard but not ready to fly (sorted):
+        the start barrier waits for them (their status, :mod:`companion.peers.codec`)."""
+        peers = self.table.peers
+        return tuple(sorted(p for p in self.expected if p not in self.table.alive or p not in peers
+                            or peers[p].state.status not in GOING))
 
-    def exchange(self, s: VehicleState, in_control: bool) -> None:
-        """Publish this sample's p_o (at share steps) and take in the peers' states."""
+    def exchange(self, s: VehicleState, in_control: bool, status: int = READY) -> None:
+        """Publish this sample's p_o (at share steps), with this companion's ``status``, and
+        take in the peers' states."""
         table = self.table
         time_us = int(round(s.time_s * 1e6))
         share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
@@ -79,7 +84,7 @@ class PeerExchange:
             R = quat_to_rotation(s.attitude)
             self.source.publish(time_us, displaced_point(self.delta, s.position, R),
                                 displaced_point_velocity(self.delta, R, s.velocity_body, s.rates),
-                                self._stamp(time_us))
+                                self._stamp(time_us), status)
         if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
             self.source.pump(s.time_s)
         elif self.lockstep and self.wait_in_lockstep:  # use the peers' states of this same step

@@ -7,7 +7,9 @@ Key expressions (``<swarm>`` from the mission, so swarms do not see each other):
 - ``quadswarm/<swarm>/alive/<id>``: its liveliness token.
 
 Session defaults: peer mode, multicast scouting off, explicit loopback
-endpoints. Zenoh's callbacks run on its own threads; they only queue samples,
+endpoints. In client mode (through a router, ``quadswarm router``) a lost router
+is tried again every 0.25-0.5 s (:data:`CLIENT_RETRY`; Zenoh's own default backs
+off to 4 s), unless the config file sets ``connect/retry``. Zenoh's callbacks run on its own threads; they only queue samples,
 which the companion's loop applies (:meth:`pump`). Sessions are closed
 explicitly, also on errors and signals: an open session keeps the process alive.
 """
@@ -21,7 +23,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from companion.peers.clock import AUTOPILOT
-from companion.peers.codec import encode
+from companion.peers.codec import READY, encode
 from companion.peers.table import PeerTable
 
 
@@ -33,10 +35,17 @@ class ZenohSettings:
     config_file: str | None = None  # a Zenoh JSON5 config (auth, TLS); the fields above override it
 
 
+# a client's reconnection to its router: peers' states are safety data, so soon after a
+# router comes back (Zenoh's default backs off 1, 2, 4 s)
+CLIENT_RETRY = {"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}
+
+
 def _config(settings: ZenohSettings):
     import zenoh
     cfg = zenoh.Config.from_file(settings.config_file) if settings.config_file else zenoh.Config()
     cfg.insert_json5("mode", json.dumps(settings.mode))
+    if settings.mode == "client" and json.loads(cfg.get_json("connect/retry")) is None:
+        cfg.insert_json5("connect/retry", json.dumps(CLIENT_RETRY))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     if settings.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(list(settings.listen)))
@@ -100,12 +109,12 @@ class ZenohPeers:
     def published(self) -> int:
         return self._seq
 
-    def publish(self, time_us: int, position, velocity, stamp=None) -> None:
+    def publish(self, time_us: int, position, velocity, stamp=None, status: int = READY) -> None:
         """The state of own autopilot time ``time_us``, stamped ``stamp`` = (µs, time base)
-        (None: ``time_us`` in autopilot time)."""
+        (None: ``time_us`` in autopilot time), with the sender's ``status`` (codec)."""
         self._seq += 1
         stamp_us, base = (time_us, AUTOPILOT) if stamp is None else stamp
-        self._pub.put(encode(self.table.own_id, self._seq, stamp_us, position, velocity, base))
+        self._pub.put(encode(self.table.own_id, self._seq, stamp_us, position, velocity, base, status))
 
     def take(self):
         """The queued samples, oldest first, as ``(kind, peer id, data)``: ``("state", id,

@@ -4,16 +4,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.peers.clock import AUTOPILOT, UNIX, UnixClock
-from companion.peers.codec import FORMAT_V1, SIZE, PayloadError, decode, encode
+from companion.peers.codec import (FLYING, FORMAT_V1, FORMAT_V2, PREPARING, READY, SIZE, UNKNOWN,
+                                   PayloadError, decode, encode)
 from companion.peers.table import PeerTable
 
 
 def test_payload_round_trip_and_size():
     data = encode("Q2", 7, 1_234_567, [1.0, 2.0, -3.0], [0.1, 0.2, 0.3])
-    assert len(data) == SIZE == 81
+    assert len(data) == SIZE == 82
     s = decode(data, "Q2")
     assert s.vehicle_id == "Q2" and s.seq == 7 and s.time_us == 1_234_567 and s.time_base == AUTOPILOT
+    assert s.status == READY
     assert decode(encode("Q2", 7, 5, [0, 0, 0], [0, 0, 0], UNIX), "Q2").time_base == UNIX
+    assert decode(encode("Q2", 7, 5, [0, 0, 0], [0, 0, 0], UNIX, PREPARING), "Q2").status == PREPARING
+    assert decode(encode("Q2", 7, 5, [0, 0, 0], [0, 0, 0], UNIX, FLYING), "Q2").status == FLYING
     assert np.allclose(s.position, [1, 2, -3]) and np.allclose(s.velocity, [0.1, 0.2, 0.3])
 
 
@@ -22,8 +26,11 @@ def test_payload_round_trip_and_size():
     (lambda b: b"XX" + b[2:], "bad_magic"),
     (lambda b: b[:2] + bytes([9]) + b[3:], "bad_version"),
     (lambda b: b[:3] + bytes([1]) + b[4:], "bad_frame"),
-    (lambda b: b[:-1] + bytes([7]), "bad_time_base"),
+    (lambda b: b[:-2] + bytes([7]) + b[-1:], "bad_time_base"),
+    (lambda b: b[:-1] + bytes([9]), "bad_status"),
+    (lambda b: b[:-1] + bytes([255]), "bad_status"),  # unknown is for older versions only
     (lambda b: b[:2] + bytes([1]) + b[3:], "bad_size"),  # version 1 is 80 bytes
+    (lambda b: b[:2] + bytes([2]) + b[3:], "bad_size"),  # version 2 is 81 bytes
 ])
 def test_bad_payloads_are_rejected_with_a_reason(mutate, reason):
     data = encode("Q2", 1, 0, [0, 0, 0], [0, 0, 0])
@@ -135,7 +142,7 @@ class _Source:  # a peer source with ZenohPeers' interface, fed by hand
         self.queue, self.sent = [], []
         self.published = 0
 
-    def publish(self, time_us, position, velocity, stamp=None):
+    def publish(self, time_us, position, velocity, stamp=None, status=None):
         self.sent.append(time_us)
         self.published += 1
 
@@ -171,6 +178,13 @@ def test_version_1_payloads_are_still_read_as_autopilot_time():
     old = FORMAT_V1.pack(b"QS", 1, 0, b"Q2", 4, 2_500_000, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
     s = decode(old, "Q2")
     assert s.time_base == AUTOPILOT and s.time_us == 2_500_000 and np.allclose(s.position, [1, 2, 3])
+    assert s.status == UNKNOWN
+
+
+def test_version_2_payloads_are_read_with_an_unknown_status():
+    old = FORMAT_V2.pack(b"QS", 2, 0, b"Q2", 4, 2_500_000, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0, UNIX)
+    s = decode(old, "Q2")
+    assert s.time_base == UNIX and s.status == UNKNOWN and np.allclose(s.position, [1, 2, 3])
 
 
 def test_the_clock_learns_offset_and_drift_and_ignores_no_gps_time():

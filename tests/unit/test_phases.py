@@ -174,19 +174,54 @@ def test_disarmed_vehicle_is_not_reengaged():
     assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
 
 
-def test_peers_are_awaited_at_most_peer_wait_s():
+def test_the_start_barrier_waits_for_every_peer_then_refuses_on_the_ground():
     m = PhaseMachine(CFG)
     m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
     m.handle(Sample(0.0, ("Q2",)))
-    assert m.handle(Sample(5.0, ("Q2",))) == [KeepAlive()]
-    assert _actions(m.handle(Sample(20.0, ("Q2",)))) == [KeepAlive()]
-    out = m.handle(Sample(20.01, ("Q2",)))
-    assert _actions(out) == [Notice("peers missing", "engaging without peers ['Q2']"), Command("offboard"),
-                             KeepAlive()]
+    assert m.handle(Sample(5.0, ("Q2",))) == [KeepAlive()]  # settled at 1 s: the barrier from 5 s
+    assert m.state.barrier_s == 5.0
+    assert _actions(m.handle(Sample(25.0, ("Q2",)))) == [KeepAlive()]  # 20 s at the barrier
+    out = m.handle(Sample(25.01, ("Q2",)))
+    assert m.phase is Phase.DONE and m.state.exit_code == EXIT_ABORTED
+    assert _actions(out) == []  # no setpoint, no offboard, no arming: it stays on the ground
+    assert "peers Q2 not heard or not ready to fly within 20 s: refusing to take off" in out[-1].reason
     m2 = PhaseMachine(CFG)
     m2.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
     m2.handle(Sample(0.0, ("Q2",)))
-    assert _actions(m2.handle(Sample(1.5))) == [Command("offboard"), KeepAlive()]  # heard: go
+    assert _actions(m2.handle(Sample(1.5))) == [Command("offboard"), KeepAlive()]  # ready: go
+
+
+def test_missing_peers_engage_flies_without_them_and_says_so_once():
+    cfg = PhaseConfig(duration_s=5.0, peer_wait_s=3.0, missing_peers="engage")
+    m = PhaseMachine(cfg)
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    m.handle(Sample(0.0, ("Q2", "Q3")))
+    assert m.handle(Sample(1.0, ("Q2", "Q3"))) == [KeepAlive()]  # settled: at the barrier from 1 s
+    assert _actions(m.handle(Sample(4.0, ("Q2", "Q3")))) == [KeepAlive()]
+    out = m.handle(Sample(4.02, ("Q2", "Q3")))
+    assert _actions(out) == [Notice("peers missing", "engaging without peers Q2, Q3 (not heard or not ready "
+                                                     "within 3 s; companion.missing_peers: engage)"),
+                             Command("offboard"), KeepAlive()]
+
+
+def test_a_reengagement_does_not_wait_at_the_barrier():
+    m = _engaged(PhaseConfig(duration_s=50.0, reengage="auto"))
+    m.handle(Heartbeat(True, False, "POSCTL"))  # a failsafe took it out of offboard
+    assert m.phase is Phase.STREAM and m.state.rejoining
+    m.handle(Sample(2.0, ("Q2",)))
+    assert Command("offboard") in _actions(m.handle(Sample(3.1, ("Q2",))))
+
+
+def test_the_phase_tells_the_peers_its_status():
+    from companion.peers.codec import ENDING, FLYING, PREPARING, READY
+    m = PhaseMachine(CFG)
+    assert m.state.peer_status == PREPARING
+    m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
+    assert m.phase is Phase.STREAM and m.state.peer_status == READY
+    m = _engaged()
+    assert m.state.peer_status == FLYING
+    m.handle(Sample(6.1))  # mission time up: hold
+    assert m.phase is Phase.ENDING and m.state.peer_status == ENDING
 
 
 ARDU = PhaseConfig(duration_s=5.0, thrust_param="GUID_OPTIONS", thrust_bit=8)
