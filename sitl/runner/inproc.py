@@ -22,20 +22,30 @@ from sitl.vehicle.dynamics import QuadrotorDynamics, initial_state, rotation_mat
 from sitl.vehicle.state import P, Q, ROTOR, V, W
 from sitl.testing.faults import FaultSchedule
 from sitl.vehicle.mixer import Mixer
-from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
+from sitl.runner.series import RAW_FIELDS, SERIES_FIELDS, SeriesRecorder, fill_derived
+from sitl.runner.stats import SeriesStats
 
 
 @dataclass
 class RunResult:
-    series: dict  # field -> array (ticks, vehicles, ...) at the control rate
+    # field -> array (ticks, vehicles, ...) at the control rate; or, for a run streamed
+    # to a recorder, the series' running figures (SeriesStats), which summarize() takes alike
+    series: dict | SeriesStats
     sim_time_s: float
     wall_time_s: float
     interrupted: bool = False
     stopped_by: str | None = None  # why the flight ended early (a companion failed), or None
 
 
-def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -> RunResult:
-    """Run the mission; ``recorder`` streams logged rows, ``progress`` (RunProgress) shows it."""
+def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None,
+               keep_series: bool | None = None) -> RunResult:
+    """Run the mission; ``recorder`` streams logged rows, ``progress`` (RunProgress) shows it.
+
+    ``keep_series`` (default: when there is no recorder) keeps every control tick in memory
+    (``RunResult.series`` field -> array); otherwise the run holds a bounded number of rows
+    and ``RunResult.series`` is the running figures (SeriesStats) the summary needs."""
+    if keep_series is None:
+        keep_series = recorder is None
     sim = mission.spec.simulation
     af = mission.airframe
     n = len(mission.vehicles)
@@ -53,9 +63,12 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
     not_self = np.hstack([~np.eye(n, dtype=bool), np.ones((n, len(obstacles)), bool)])
 
     x = initial_state([v.start for v in mission.vehicles], [v.start_heading for v in mission.vehicles])
-    rec = {k: np.full((ticks + 1, n) + shape, np.nan) for k, shape in SERIES_FIELDS.items()
-           if k not in DERIVED_FIELDS}
-    rec["t"] = np.arange(ticks + 1) * dt_c
+    raw = RAW_FIELDS
+    rec = stats = None
+    if keep_series:
+        rec = {f: np.full((ticks + 1, n) + SERIES_FIELDS[f], np.nan) for f in raw}
+    else:
+        stats = SeriesStats.for_mission(mission)
 
     faults = FaultSchedule(mission)
     share_rate = mission.spec.zenoh.share_rate_hz
@@ -82,13 +95,18 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
             p_r, v_r = ref.position, ref.velocity
             rotors = mixer.rotor_speeds(wrench)
 
-            _record(rec, k, x, p_o, v_o, p_r, v_r, wrench, mixer.wrench(rotors),
-                    ref.active_tasks, core.guidance.desired(t)[0])
+            row = _row(t, n, x, p_o, v_o, p_r, v_r, wrench, mixer.wrench(rotors),
+                       ref.active_tasks, core.guidance.desired(t)[0])
+            if rec is not None:
+                for f in raw:
+                    rec[f][k] = row[f]
+            else:
+                stats.add(row)
             recorded = k
             if recorder is not None and k % log_every == 0:
-                recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS})
+                recorder.append(row)
             if progress is not None:
-                progress.update(t, p_o, rec["p_d"][k])
+                progress.update(t, p_o, row["p_d"])
             if k == ticks:
                 break
             x = dyn.advance(x, rotors, substeps, faults.force(t), faults.rotor_efficiency(t))
@@ -98,23 +116,19 @@ def run_inproc(mission, recorder: SeriesRecorder | None = None, progress=None) -
         if recorder is not None:
             recorder.close()
     wall = time.perf_counter() - wall0
-    series = {f: v[: recorded + 1] for f, v in rec.items() if f not in DERIVED_FIELDS}
+    sim_time = recorded * dt_c if recorded >= 0 else 0.0
+    if rec is None:
+        return RunResult(stats.finish(), sim_time, wall, interrupted)
+    series = {f: v[: recorded + 1] for f, v in rec.items()}
+    series["t"] = np.arange(recorded + 1) * dt_c
     fill_derived(series, obstacles)
-    sim_time = float(series["t"][-1]) if recorded >= 0 else 0.0
     return RunResult(series, sim_time, wall, interrupted)
 
 
-def _record(rec, k, x, p_o, v_o, p_r, v_r, wrench_cmd, wrench_real, active, p_d):
-    rec["p_c"][k] = x[:, P]
-    rec["p_o"][k] = p_o
-    rec["v_o"][k] = v_o
-    rec["q"][k] = x[:, Q]
-    rec["omega"][k] = x[:, W]
-    rec["p_r"][k] = p_r
-    rec["v_r"][k] = v_r
-    rec["p_d"][k] = p_d
-    rec["thrust_cmd"][k] = wrench_cmd[:, THRUST]
-    rec["torque_cmd"][k] = wrench_cmd[:, TORQUE]
-    rec["thrust"][k] = wrench_real[:, THRUST]
-    rec["rotor_speed"][k] = x[:, ROTOR]
-    rec["active_tasks"][k] = active
+def _row(t, n, x, p_o, v_o, p_r, v_r, wrench_cmd, wrench_real, active, p_d) -> dict:
+    """One control tick's raw fields (vehicles, ...); NaN where the transport does not know."""
+    nan = np.full((n, 3), np.nan)
+    return {"t": t, "p_c": x[:, P], "p_o": p_o, "v_o": v_o, "q": x[:, Q], "omega": x[:, W],
+            "p_r": p_r, "v_r": v_r, "p_d": p_d, "thrust_cmd": wrench_cmd[:, THRUST],
+            "torque_cmd": wrench_cmd[:, TORQUE], "thrust": wrench_real[:, THRUST],
+            "rotor_speed": x[:, ROTOR], "active_tasks": active, "rate_sp": nan, "thrust_sp": nan[:, 0]}

@@ -1,5 +1,8 @@
-"""Per-vehicle time series: the field table, and a CSV writer that never loses
-what it has been given (rows are flushed in small blocks and on close).
+"""Per-vehicle time series: the field table, and a CSV writer that holds a
+bounded number of rows and loses little on a crash: rows are flushed in small
+blocks (every ``flush_every`` rows or ``flush_s`` of wall time, whichever
+comes first) and on close (Ctrl-C included); a process killed mid-run leaves
+CSVs readable up to the last flush (``read_series`` drops a cut last line).
 
 Columns (NED world frame, FRD body frame, SI units):
 
@@ -33,6 +36,7 @@ setpoints do not exist in-process (torque level).
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -71,6 +75,12 @@ COLUMNS = ["t_s"] + [c for f in SERIES_FIELDS for c in _COLUMNS[f]]
 
 
 DERIVED_FIELDS = ("euler", "nearest_m")
+RAW_FIELDS = tuple(f for f in SERIES_FIELDS if f not in DERIVED_FIELDS)
+
+
+def new_row(n: int, t: float = float("nan")) -> dict:
+    """One control tick's raw fields for n vehicles, all NaN (unknown) until filled."""
+    return {"t": t, **{f: np.full((n,) + SERIES_FIELDS[f], np.nan) for f in RAW_FIELDS}}
 
 
 def fill_derived(series: dict, obstacles) -> None:
@@ -93,7 +103,7 @@ def fill_derived(series: dict, obstacles) -> None:
 class SeriesRecorder:
     """Appends rows to ``DIR/<vehicle id>.csv``, one file per vehicle."""
 
-    def __init__(self, out_dir, vehicle_ids, obstacles=(), flush_every: int = 50):
+    def __init__(self, out_dir, vehicle_ids, obstacles=(), flush_every: int = 50, flush_s: float = 1.0):
         self._obstacles = np.asarray(obstacles, float).reshape(-1, 3)
         self.paths = [Path(out_dir) / f"{vid}.csv" for vid in vehicle_ids]
         self._files = [open(p, "w", encoding="utf-8", newline="") for p in self.paths]
@@ -102,13 +112,23 @@ class SeriesRecorder:
             f.flush()
         self._samples: list[dict] = []
         self._flush_every = flush_every
-        self._raw = [f for f in SERIES_FIELDS if f not in DERIVED_FIELDS]
+        self._flush_s = flush_s
+        self._first_wall = 0.0  # when the oldest held sample came
+        self._raw = RAW_FIELDS
+
+    @property
+    def rows_held(self) -> int:
+        """Samples given but not yet written (at most ``flush_every``)."""
+        return len(self._samples)
 
     def append(self, sample: dict) -> None:
         """One sample: ``t`` scalar and each field (vehicles, ...); copied, written in blocks."""
+        now = time.monotonic()
+        if not self._samples:
+            self._first_wall = now
         self._samples.append({"t": float(sample["t"]),
                               **{f: np.array(sample[f], float) for f in self._raw}})
-        if len(self._samples) >= self._flush_every:
+        if len(self._samples) >= self._flush_every or now - self._first_wall >= self._flush_s:
             self.flush()
 
     def flush(self) -> None:
@@ -133,6 +153,10 @@ class SeriesRecorder:
 
 
 def read_series(path) -> dict[str, np.ndarray]:
-    """A vehicle CSV back as column name -> array."""
-    data = np.genfromtxt(path, delimiter=",", names=True)
-    return {name: np.atleast_1d(data[name]) for name in data.dtype.names}
+    """A vehicle CSV back as column name -> array; a last line cut short (a process
+    killed while writing) is left out."""
+    text = Path(path).read_text(encoding="utf-8")
+    lines = text.split("\n")[:-1]  # after the last newline: nothing, or a cut line
+    names = lines[0].split(",") if lines else []
+    rows = np.array([ln.split(",") for ln in lines[1:]], dtype=float).reshape(-1, len(names))
+    return {name: rows[:, i] for i, name in enumerate(names)}

@@ -1,5 +1,6 @@
-"""The mission summary: figures from the recorded series, and the mission's
-own success criteria. Distances and errors are those of p_o, in metres."""
+"""The mission summary: figures from the recorded series (its running figures,
+sitl/runner/stats.py), and the mission's own success criteria. Distances and
+errors are those of p_o, in metres."""
 
 from __future__ import annotations
 
@@ -7,6 +8,8 @@ import math
 import warnings
 
 import numpy as np
+
+from sitl.runner.stats import SeriesStats
 
 SCHEMA_VERSION = 1
 
@@ -26,54 +29,40 @@ def _nan(fn, a):
         return float(fn(a))
 
 
-def _time_to_goal(t, err, tol) -> float | None:
-    """First time after which the error stays within tol to the end."""
-    outside = np.flatnonzero(err > tol)
-    if outside.size == 0:
-        return float(t[0])
-    if outside[-1] == len(err) - 1:
-        return None
-    return float(t[outside[-1] + 1])
-
-
 def summarize(mission, series, transport: str, wall_time_s: float,
               interrupted: bool = False, extra: dict | None = None,
               stopped_by: str | None = None) -> dict:
+    """``series``: the whole recorded series (field -> array (ticks, vehicles, ...)) or its
+    running figures (a SeriesStats, as a streamed run leaves them)."""
     spec = mission.spec
     succ = spec.success
     af = mission.airframe
-    t = series["t"]
-    if len(t) == 0:
+    stats = series if isinstance(series, SeriesStats) else SeriesStats.from_series(mission, series)
+    if stats.ticks == 0:
         return {"schema_version": SCHEMA_VERSION, "mission": spec.name, "passed": False,
                 "transport": transport, "interrupted": interrupted, "sim_time_s": 0.0,
                 "duration_s": spec.simulation.duration_s, "wall_time_s": wall_time_s,
                 "real_time_factor": None, "vehicles": {}, "pairs": {}, "obstacles": {},
                 "failures": [stopped_by or "stopped before the first control step"], **(extra or {})}
-    p_o = series["p_o"]
-    err = np.linalg.norm(p_o - series["p_d"], axis=-1)  # (K, N)
-    tilt = np.degrees(np.arccos(np.clip(1 - 2 * (series["q"][..., 1] ** 2 + series["q"][..., 2] ** 2), -1, 1)))
-    rate = np.linalg.norm(series["omega"], axis=-1)
-    airborne = series["p_c"][..., 2] < -0.05
-    sim_time = float(t[-1]) if len(t) else 0.0
-    tail = t >= sim_time - min(5.0, 0.1 * sim_time)
-    tol = succ.goal_tolerance_m if succ.goal_tolerance_m is not None else 0.2
+    sim_time = stats.t_last
+    tail_rate = stats.tail_body_rate()
+    tol = stats.tol
     failures: list[str] = []
 
     vehicles = {}
     for i, v in enumerate(mission.vehicles):
-        after = t >= succ.tracking_after_s
-        fin = _f(err[-1, i])
+        fin = _f(stats.final_error[i])
         veh = {
             "final_error_m": fin,
             "reached": bool(fin is not None and fin < tol),
-            "time_to_goal_s": _time_to_goal(t, err[:, i], tol),
-            "max_tilt_deg": _f(_nan(np.nanmax, tilt[:, i])),
+            "time_to_goal_s": _f(stats.time_to_goal[i]),
+            "max_tilt_deg": _f(stats.max_tilt[i]),
             # in flight: a vehicle resting on the ground before take-off may be told zero thrust
-            "min_thrust_n": _f(_nan(np.nanmin, series["thrust_cmd"][airborne[:, i], i])),
-            "max_thrust_n": _f(_nan(np.nanmax, series["thrust_cmd"][:, i])),
-            "max_tracking_error_after_m": _f(_nan(np.nanmax, err[after, i])),
-            "final_body_rate_rad_s": _f(_nan(np.nanmean, rate[tail, i])),
-            "max_reference_error_m": _f(_nan(np.nanmax, np.linalg.norm(p_o[:, i] - series["p_r"][:, i], axis=-1))),
+            "min_thrust_n": _f(stats.min_thrust_airborne[i]),
+            "max_thrust_n": _f(stats.max_thrust[i]),
+            "max_tracking_error_after_m": _f(stats.max_tracking_after[i]),
+            "final_body_rate_rad_s": _f(_nan(np.nanmean, np.ascontiguousarray(tail_rate[:, i]))),
+            "max_reference_error_m": _f(stats.max_reference_error[i]),
         }
         vehicles[v.id] = veh
         if succ.goal_tolerance_m is not None and not veh["reached"]:
@@ -94,25 +83,21 @@ def summarize(mission, series, transport: str, wall_time_s: float,
     exempt = {tuple(sorted(p)) for p in succ.pairs_not_closer_than_start}
     pairs = {}
     ids = mission.vehicle_ids
-    for i in range(len(ids)):
-        for j in range(i + 1, len(ids)):
-            d = np.linalg.norm(p_o[:, i] - p_o[:, j], axis=-1)
-            k = int(np.nanargmin(d))
-            name = f"{ids[i]}-{ids[j]}"
-            pairs[name] = {"initial_distance_m": _f(d[0]), "min_distance_m": _f(d[k]),
-                           "time_of_min_s": _f(t[k])}
-            if tuple(sorted((ids[i], ids[j]))) in exempt:
-                if d[k] < d[0] - succ.start_distance_tolerance_m:
-                    failures.append(f"{name}: min distance {d[k]:.3f} m < start distance {d[0]:.3f} m")
-            elif succ.min_pair_distance_m is not None and d[k] < succ.min_pair_distance_m:
-                failures.append(f"{name}: min distance {d[k]:.3f} m < {succ.min_pair_distance_m} m")
+    for i, j, d0, dmin, tmin in stats.pairs():
+        name = f"{ids[i]}-{ids[j]}"
+        pairs[name] = {"initial_distance_m": _f(d0), "min_distance_m": _f(dmin), "time_of_min_s": _f(tmin)}
+        if tuple(sorted((ids[i], ids[j]))) in exempt:
+            if dmin < d0 - succ.start_distance_tolerance_m:
+                failures.append(f"{name}: min distance {dmin:.3f} m < start distance {d0:.3f} m")
+        elif succ.min_pair_distance_m is not None and dmin < succ.min_pair_distance_m:
+            failures.append(f"{name}: min distance {dmin:.3f} m < {succ.min_pair_distance_m} m")
 
     obstacles = {}
     for k_obs, oid in enumerate(mission.obstacle_ids):
-        d = np.linalg.norm(p_o - mission.obstacles[k_obs], axis=-1)  # (K, N)
-        m = float(np.nanmin(d))
+        by_vehicle = stats.obstacle_min[k_obs]
+        m = _nan(np.nanmin, by_vehicle)
         obstacles[oid] = {"min_distance_m": m,
-                          "by_vehicle": {vid: _f(np.nanmin(d[:, i])) for i, vid in enumerate(ids)}}
+                          "by_vehicle": {vid: _f(by_vehicle[i]) for i, vid in enumerate(ids)}}
         if succ.obstacle_min_distance_m is not None and m < succ.obstacle_min_distance_m:
             failures.append(f"{oid}: min distance {m:.3f} m < {succ.obstacle_min_distance_m} m")
         if succ.obstacle_min_distance_below_m is not None and m >= succ.obstacle_min_distance_below_m:
