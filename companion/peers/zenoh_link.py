@@ -9,8 +9,9 @@ Key expressions (``<swarm>`` from the mission, so swarms do not see each other):
 Session defaults: peer mode, multicast scouting off, explicit loopback
 endpoints. In client mode (through a router, ``quadswarm router``) a lost router
 is tried again every 0.25-0.5 s (:data:`CLIENT_RETRY`; Zenoh's own default backs
-off to 4 s), unless the config file sets ``connect/retry``. Zenoh's callbacks run on its own threads; they only queue samples,
-which the companion's loop applies (:meth:`pump`). Sessions are closed
+off to 4 s), unless the config file sets ``connect/retry``. Zenoh's callbacks run
+on its own threads; they only queue samples, which the companion's loop applies
+(:meth:`pump`). Sessions are closed
 explicitly, also on errors and signals: an open session keeps the process alive.
 """
 

@@ -10,6 +10,7 @@ import argparse
 import logging
 import sys
 
+from companion.peers import router
 from sitl.cli import run, sitl_cmd, tools
 from sitl.cli.common import EXIT_FAILED, Parser
 
@@ -38,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
                                       "SET_ATTITUDE_TARGET body rates + thrust. Works with the "
                                       "bundled SITL, PX4 and ArduPilot.")
     companion_arguments(comp)
+    router.add_arguments(sub.add_parser("router", help=router.HELP, description=router.DESCRIPTION))
 
     tools.add_parsers(sub)
     return p
@@ -52,8 +54,9 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, format="%(message)s",
                         stream=sys.stderr)
     try:
-        command = {"validate": tools.validate, "sitl": sitl_cmd.main, "bench": tools.bench,
-                   "plot": lambda a: tools.plot(a.run_dir, a.compare), "run": run.main}[args.command]
+        command = {"router": router.run, "validate": tools.validate, "sitl": sitl_cmd.main,
+                   "bench": tools.bench, "plot": lambda a: tools.plot(a.run_dir, a.compare),
+                   "run": run.main}[args.command]
         return command(args)
     except BrokenPipeError:
         return EXIT_FAILED

@@ -34,6 +34,14 @@ def add_parser(sub) -> None:
     sitl.add_argument("--port-base", type=int, default=None, metavar="PORT",
                       help="offboard ports PORT+i, sending from PORT+max(40, vehicles)+i "
                            "(default: the mission's sitl section, 14540 / 14580)")
+    sitl.add_argument("--vehicles", default=None, metavar="ID[,ID...]",
+                      help="serve only these vehicles of the mission (a host's share of a swarm "
+                           "across hosts): the k-th named is system k+1 on port base+k, as if the "
+                           "mission held only them; the others fly elsewhere (default: all)")
+    sitl.add_argument("--truth", type=Path, default=None, metavar="FILE.csv",
+                      help="write the simulator's true p_o and p_c (NED about the SITL's home, m) "
+                           "with the wall UNIX time at the mission's log_rate_hz, one row per "
+                           "vehicle and sample: what runs on several hosts are compared by")
 
 
 def main(args) -> int:
@@ -43,6 +51,8 @@ def main(args) -> int:
 
     try:
         mission = load_mission(args.mission)
+        if args.vehicles is not None:
+            mission = subset(mission, Path(args.mission), args.vehicles)
     except MissionError as exc:
         return bad(str(exc))
     from companion.link.signing import SigningKeyError
@@ -63,6 +73,14 @@ def main(args) -> int:
     except OSError as exc:
         return bad(f"quadswarm sitl: cannot bind the MAVLink endpoints: {exc.strerror}")
     server.mission_t0 = 0.0  # standalone: faults are timed from boot
+    truth = None
+    if args.truth is not None:
+        try:
+            truth = TruthWriter(args.truth, mission)
+        except OSError as exc:
+            server.close()
+            return bad(f"quadswarm sitl: --truth {args.truth}: {exc.strerror}")
+        server.on_tick = truth.on_tick
     for ep, v, su in zip(server.endpoints, mission.vehicles, server.setups):
         gcs = [g for g in server.transport.gcs_endpoints if g.index == ep.index]
         extra = f"; ground station {gcs[0].sock.getsockname()[1]} -> {gcs[0].peer[1]}" if gcs else ""
@@ -75,7 +93,70 @@ def main(args) -> int:
         pass
     finally:
         server.close()
+        if truth is not None:
+            truth.close()
     print(json.dumps({"sim_time_s": server.t, "links": server.counters()}), file=sys.stderr)
     return EXIT_PASSED
 
 
+
+
+def subset(mission, path: Path, ids: str):
+    """The mission with only the vehicles named (comma-separated), in that order; the
+    entries that name only others (sitl.vehicles, faults, success pairs) are left out."""
+    from companion.mission import MissionError, parse_mission
+    keep = [v.strip() for v in ids.split(",") if v.strip()]
+    unknown = [vid for vid in keep if vid not in mission.vehicle_ids]
+    if not keep or unknown or len(set(keep)) != len(keep):
+        raise MissionError(f"quadswarm sitl --vehicles {ids!r}: "
+                           f"{'no vehicle ' + repr(unknown[0]) + ', ' if unknown else ''}"
+                           f"expected distinct vehicle ids of {mission.vehicle_ids}")
+    data = mission.spec.model_dump(mode="json", exclude_unset=True)
+    data["vehicles"] = [next(v for v in data["vehicles"] if v["id"] == vid) for vid in keep]
+    sitl = data.get("sitl", {})
+    if "vehicles" in sitl:
+        sitl["vehicles"] = {k: v for k, v in sitl["vehicles"].items() if k in keep}
+    faults = []
+    for f in data.get("faults", []):
+        named = f.get("vehicles") or []
+        if named and not set(named) & set(keep):
+            continue  # only for vehicles flown elsewhere (an empty list means every vehicle)
+        faults.append({**f, "vehicles": [v for v in named if v in keep]} if named else f)
+    data["faults"] = faults
+    success = data.get("success", {})
+    if "pairs_not_closer_than_start" in success:
+        success["pairs_not_closer_than_start"] = [p for p in success["pairs_not_closer_than_start"]
+                                                  if set(p) <= set(keep)]
+    return parse_mission(data, f"{path} (vehicles {','.join(keep)})", base_dir=path.parent)
+
+
+class TruthWriter:
+    """The simulator's truth at the mission's log rate: ``wall_unix_s`` (this host's clock
+    when the tick ended), ``t_s`` (SITL time), vehicle, p_o and p_c (NED, m)."""
+
+    COLUMNS = "wall_unix_s,t_s,vehicle,p_o_n_m,p_o_e_m,p_o_d_m,p_c_n_m,p_c_e_m,p_c_d_m"
+
+    def __init__(self, path: Path, mission):
+        self.f = open(path, "w", encoding="utf-8")
+        self.f.write(self.COLUMNS + "\n")
+        sim = mission.spec.simulation
+        self.every = max(1, int(round(sim.control_rate_hz / sim.log_rate_hz)))
+        self.ids = mission.vehicle_ids
+        self.delta = mission.spec.controller.delta_m
+
+    def on_tick(self, server) -> None:
+        if server.tick % self.every:
+            return
+        import time
+
+        from companion.model import displaced_point
+        from sitl.vehicle.state import P, rotation_matrices
+        x = server.x
+        p_o = displaced_point(self.delta, x[:, P], rotation_matrices(x))
+        wall = time.time()
+        for vid, po, pc in zip(self.ids, p_o, x[:, P]):
+            self.f.write(f"{wall:.6f},{server.t:.4f},{vid},{po[0]:.4f},{po[1]:.4f},{po[2]:.4f},"
+                         f"{pc[0]:.4f},{pc[1]:.4f},{pc[2]:.4f}\n")
+
+    def close(self) -> None:
+        self.f.close()

@@ -1,0 +1,32 @@
+"""Tests with real network hops: hosts made of network namespaces (:mod:`hosts_netns`).
+Every test here is marked ``hosts``, ``process`` and ``slow``; each skips, saying why,
+where namespaces cannot be made (not root, no ``ip``)."""
+
+from pathlib import Path
+
+import pytest
+
+from hosts_netns import Network, cannot_make_namespaces
+
+MISSIONS = Path(__file__).resolve().parents[2] / "mission_configs"
+
+
+def pytest_collection_modifyitems(config, items):
+    here = Path(__file__).resolve().parent
+    for item in items:
+        if here in Path(str(item.fspath)).resolve().parents:
+            for marker in ("hosts", "process", "slow"):
+                item.add_marker(marker)
+
+
+@pytest.fixture
+def network():
+    """A :class:`Network` to add hosts and links to; all of it is removed afterwards."""
+    reason = cannot_make_namespaces()
+    if reason is not None:
+        pytest.skip(reason)
+    net = Network()
+    try:
+        yield net
+    finally:
+        net.close()
