@@ -18,6 +18,7 @@ explicitly, also on errors and signals: an open session keeps the process alive.
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from collections import deque
@@ -35,6 +36,10 @@ class ZenohSettings:
     connect: list = field(default_factory=list)
     config_file: str | None = None  # a Zenoh JSON5 config (auth, TLS); the fields above override it
 
+
+log = logging.getLogger(__name__)
+
+OPEN_RETRY_S = 1.0  # a client without a router tries to open its session again this often
 
 # a client's reconnection to its router: peers' states are safety data, so soon after a
 # router comes back (Zenoh's default backs off 1, 2, 4 s)
@@ -64,26 +69,71 @@ def apply_sample(table: PeerTable, sample, now: float) -> None:
         table.on_token(peer, data)
 
 
+class _NotYet:
+    """The publisher while a client has no router yet: nothing goes out."""
+
+    def put(self, payload) -> None:
+        pass
+
+
+def _no_router(exc: Exception) -> bool:
+    return "Unable to connect to any of" in str(exc)
+
+
 class ZenohPeers:
     def __init__(self, swarm: str, own_id: str, settings: ZenohSettings, table: PeerTable):
-        import zenoh
         self.table = table
         self.prefix = f"quadswarm/{swarm}"
+        self._settings, self._own_id = settings, own_id
         self._queue: deque = deque()
         self._cond = threading.Condition()
         self._wake_at = 1  # queue length at which a waiting loop is woken
-        self.session = zenoh.open(_config(settings))
+        self._seq = 0
+        self.session = None
+        self._pub = _NotYet()
+        self._stop = threading.Event()
+        self._retry = None
         try:
-            self._pub = self.session.declare_publisher(f"{self.prefix}/vehicles/{own_id}/state")
-            self._sub = self.session.declare_subscriber(  # remote only: our own samples are no news
+            self._open()
+        except Exception as exc:  # noqa: BLE001 - zenoh raises ZError
+            if settings.mode != "client" or not _no_router(exc):
+                raise
+            # A client opens only through a router; one that is not up yet, unreachable, or
+            # refusing our credentials is tried again, and until then no peer is heard (the
+            # start barrier then refuses, or flies without them, in one line).
+            log.warning("Zenoh: no router at %s would take this companion (not running, unreachable, or "
+                        "refusing its credentials); no peers until one does, trying every %g s",
+                        ", ".join(settings.connect) or "(no connect endpoints)", OPEN_RETRY_S)
+            self._retry = threading.Thread(target=self._keep_trying, name="zenoh-open", daemon=True)
+            self._retry.start()
+
+    def _open(self) -> None:
+        import zenoh
+        session = zenoh.open(_config(self._settings))
+        try:
+            pub = session.declare_publisher(f"{self.prefix}/vehicles/{self._own_id}/state")
+            self._sub = session.declare_subscriber(  # remote only: our own samples are no news
                 f"{self.prefix}/vehicles/*/state", self._on_state, allowed_origin=zenoh.Locality.REMOTE)
-            self._token = self.session.liveliness().declare_token(f"{self.prefix}/alive/{own_id}")
-            self._alive_sub = self.session.liveliness().declare_subscriber(
+            self._token = session.liveliness().declare_token(f"{self.prefix}/alive/{self._own_id}")
+            self._alive_sub = session.liveliness().declare_subscriber(
                 f"{self.prefix}/alive/*", self._on_alive, history=True)
         except Exception:
-            self.session.close()
+            session.close()
             raise
-        self._seq = 0
+        self.session = session
+        self._pub = pub  # last: states go out from here on
+
+    def _keep_trying(self) -> None:
+        while not self._stop.wait(OPEN_RETRY_S):
+            try:
+                self._open()
+            except Exception:  # noqa: BLE001 - still no router that takes us
+                continue
+            if self._stop.is_set():  # closed while this attempt ran
+                self._close_session()
+            else:
+                log.info("Zenoh: joined a router at %s", ", ".join(self._settings.connect))
+            return
 
     # zenoh threads: queue only
     def _on_state(self, sample) -> None:
@@ -154,8 +204,17 @@ class ZenohPeers:
                 self._wake_at = 1
 
     def close(self) -> None:
+        self._stop.set()
+        if self._retry is not None:
+            self._retry.join(timeout=5)
+        self._close_session()
+
+    def _close_session(self) -> None:
+        if self.session is None:
+            return
         try:
             self._token.undeclare()
         except Exception:  # noqa: BLE001
             pass
         self.session.close()
+        self.session = None
