@@ -12,6 +12,7 @@ import os
 from companion.core.phases import EXIT_BAD_INPUT, EXIT_LINK
 from companion.link.mavlink import LinkError, MavlinkLink
 from companion.mission.simulation import simulation_requests
+from companion.overload import Governor, LoadMeter
 from companion.process import Companion
 
 log = logging.getLogger("companion.process")
@@ -27,6 +28,29 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
     ``signing_key_file`` and ``lockstep_wait`` default to what the mission's
     simulation part asks of a companion of the bundled SITL (its signing key;
     no wait for peers' states of a step where a fault may keep them away)."""
+    def source(table):
+        from companion.peers.zenoh_link import ZenohPeers
+        return ZenohPeers(mission.flight.swarm, vehicle_id, zenoh_settings, table)
+    comp = build_companion(mission, vehicle_id, connection, baud, profile, set_thrust_option,
+                           source if zenoh_settings is not None else None, lockstep, state_source,
+                           busy_wait_s, signing_key_file, lockstep_wait, None if lockstep else LoadMeter())
+    if isinstance(comp, int):
+        return comp
+    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
+    try:
+        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
+    except LinkError as exc:
+        log.error("%s on %s; is the autopilot running and sending to this endpoint?", exc, connection)
+        return EXIT_LINK
+    finally:
+        close_companion(comp, report_path)
+
+
+def build_companion(mission, vehicle_id, connection, baud, profile, set_thrust_option, peer_source,
+                    lockstep, state_source, busy_wait_s, signing_key_file, lockstep_wait, meter):
+    """The link (signed where asked), the peers over ``peer_source(table)`` (None: no peers)
+    and the Companion, with an overload governor on ``meter`` (None: never degrade, as in
+    lockstep); or the exit code of what failed, logged."""
     sim = simulation_requests(mission, vehicle_id)
     key_file = sim.signing_key_file if signing_key_file is None else signing_key_file
     try:
@@ -44,45 +68,44 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
             link.close()
             return EXIT_BAD_INPUT
     peers = None
-    if zenoh_settings is not None and len(mission.vehicles) > 1:
+    if peer_source is not None and len(mission.vehicles) > 1:
         try:
-            peers = _peer_exchange(mission, vehicle_id, zenoh_settings, lockstep,
+            peers = _peer_exchange(mission, vehicle_id, peer_source, lockstep,
                                    sim.lockstep_wait if lockstep_wait is None else lockstep_wait,
                                    sim.partitions)
         except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
             log.error("cannot open the Zenoh session: %s", exc)
             link.close()
             return EXIT_LINK
+    governor = None if meter is None else Governor(meter)
     comp = Companion(mission, vehicle_id, link, profile, set_thrust_option=set_thrust_option,
-                     peers=peers, state_source=state_source)
-    if peers is not None and sim.partitions:
-        peers.source.mission_start = lambda: comp.phases.state.t0
-    gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
-    try:
-        return comp.run(stop=stop, heartbeat_timeout_s=heartbeat_timeout_s)
-    except LinkError as exc:
-        log.error("%s on %s; is the autopilot running and sending to this endpoint?", exc, connection)
-        return EXIT_LINK
-    finally:
-        if peers is not None:
-            peers.log_summary()
-            peers.close()
-        link.close()
-        if report_path is not None:
-            tmp = f"{report_path}.tmp"
-            with open(tmp, "w", encoding="utf-8") as f:
-                json.dump(comp.report(), f, indent=2)
-            os.replace(tmp, report_path)
+                     peers=peers, state_source=state_source, governor=governor)
+    if peers is not None:
+        peers.governor = governor
+        if sim.partitions:
+            peers.source.mission_start = lambda: comp.phases.state.t0
+    return comp
 
 
-def _peer_exchange(mission, vehicle_id, settings, lockstep, wait, partitions):
+def close_companion(comp, report_path, companions_in_process: int = 1) -> None:
+    """Close its peers and link, and write its report (atomically) if asked."""
+    if comp.peers is not None:
+        comp.peers.log_summary()
+        comp.peers.close()
+    comp.link.close()
+    if report_path is not None:
+        tmp = f"{report_path}.tmp"
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(comp.report(companions_in_process), f, indent=2)
+        os.replace(tmp, report_path)
+
+
+def _peer_exchange(mission, vehicle_id, peer_source, lockstep, wait, partitions):
     from companion.peers.lockstep import PeerExchange
     from companion.peers.table import PeerTable
-    from companion.peers.zenoh_link import ZenohPeers
     f = mission.flight
     z = f.zenoh
-    source = ZenohPeers(f.swarm, vehicle_id, settings,
-                        PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
+    source = peer_source(PeerTable(vehicle_id, z.stale_after_s, z.peer_timeout_s))
     if partitions:  # a test fault (the mission's simulation part): wrap the source
         from companion.peers.faults import PartitionedPeers
         source = PartitionedPeers(source, partitions, lambda: None)

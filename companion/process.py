@@ -11,7 +11,6 @@ that the autopilot has gone silent.
 from __future__ import annotations
 
 import logging
-import time
 
 import numpy as np
 
@@ -31,21 +30,17 @@ from companion.logs import LimitFilter
 from companion.model import airborne
 from companion.state import VehicleState
 from companion.swarm_frame import Geodetic, OriginFinder, SwarmFrame
-from companion.procmem import memory_mb
+from companion.loop import Loop, param_name
 from companion.ready import ReadyInputs
 
 log = logging.getLogger(__name__)
 log.addFilter(LimitFilter())
 
-AUTOPILOT_LOSS_S = 3.0
-TICK_S = 0.25  # wall: how often deadlines are looked at
-
-
-class Companion(ReadyInputs):
+class Companion(Loop, ReadyInputs):
     """One vehicle: MAVLink in -> swarm frame -> peers -> core -> setpoint out."""
 
     def __init__(self, mission, vehicle_id: str, link: MavlinkLink, profile: str = "px4",
-                 set_thrust_option: bool = False, peers=None, state_source: str = "auto"):
+                 set_thrust_option: bool = False, peers=None, state_source: str = "auto", governor=None):
         self.mission = mission
         self.vehicle = mission.vehicle(vehicle_id)
         self.link = link
@@ -68,6 +63,9 @@ class Companion(ReadyInputs):
         if state_source == "auto":  # ODOMETRY (PX4, the SITL); ATTITUDE_QUATERNION + LOCAL_POSITION_NED
             state_source = "odometry" if profile == "px4" else "attitude+position"
         self.decoder = StateDecoder(state_source, rate)
+        self._state_kind = "ODOMETRY" if state_source == "odometry" else "ATTITUDE_QUATERNION"
+        self.governor = governor  # companion.overload.Governor in real time; None: never degrade
+        self._held = None  # the last setpoint (rates, thrust): re-sent where control is shed
         obstacles = mission.obstacles
         self._alone = Surroundings(obstacles, np.zeros_like(obstacles))
         self._last_state_t = -1.0
@@ -79,7 +77,7 @@ class Companion(ReadyInputs):
         self._origin_dz = 0.0
         self._height_aligned = None
         self._stop_sent = False
-        self._restore_sent = False
+        self._restore_sent = self._restored = False
         self.climb = None  # ClimbCheck, from engagement
         self.verdict = VehicleVerdict(mission.spec.success, mission.spec.controller.yaw.heading_deg)
         self._verdict_line = None
@@ -91,36 +89,6 @@ class Companion(ReadyInputs):
     @property
     def exit_code(self) -> int:
         return self.phases.state.exit_code
-
-    # -- the loop -------------------------------------------------------------
-    def run(self, stop=None, heartbeat_timeout_s: float = 10.0) -> int:
-        hb = self.link.wait_heartbeat(heartbeat_timeout_s)
-        found = time.monotonic()
-        self._do(ev.Connected(hb.autopilot, hb.get_srcSystem(), hb.get_srcComponent()))
-        self._readiness(hb)
-        next_tick = found + TICK_S
-        while self.phase is not Phase.DONE:
-            now = time.monotonic()
-            if stop is not None and not self._stop_sent and stop():
-                self._stop_sent = True
-                self._do(ev.Stop())
-            elif self.link.autopilot_silent_for() > AUTOPILOT_LOSS_S:
-                self._do(ev.AutopilotLost(AUTOPILOT_LOSS_S))
-            elif now >= next_tick:
-                next_tick = now + TICK_S
-                self._do(ev.Tick(now - found))
-            else:
-                msg = self.link.recv(0.2)
-                if msg is not None:
-                    self.on_message(msg)
-        if self._restore_sent:  # wait a moment for the parameter's echo
-            end = time.monotonic() + 1.0
-            while time.monotonic() < end:
-                msg = self.link.recv(0.1)
-                if msg is not None and msg.get_type() == "PARAM_VALUE" \
-                        and _param_name(msg) == self.profile.thrust_param:
-                    break
-        return self.exit_code
 
     def on_message(self, msg) -> None:
         mtype = msg.get_type()
@@ -144,7 +112,7 @@ class Companion(ReadyInputs):
             if msg.onboard_control_sensors_present & mavlink.MAV_SYS_STATUS_PREARM_CHECK:
                 self._prearm = bool(msg.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_PREARM_CHECK)
         elif mtype == "PARAM_VALUE":
-            name = _param_name(msg)
+            name = param_name(msg)
             if name == self.profile.thrust_param:
                 self._do(ev.ThrustOption(int(round(msg.param_value))))
             elif name == self.profile.hover_param and not self._hover_done:
@@ -158,6 +126,8 @@ class Companion(ReadyInputs):
         if s.time_s <= self._last_state_t:
             return  # duplicate or reordered sample
         self._last_state_t = s.time_s
+        if self.governor is not None:
+            self.governor.on_sample()
         slow = self.watchdog.slow_rate(s.time_s)
         if slow is not None:
             log.info("state stream at %.0f Hz, asked %g Hz: asking again", slow,
@@ -252,6 +222,9 @@ class Companion(ReadyInputs):
             self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0)
 
     def _control(self, t: float, s) -> None:
+        if self._held is not None and self.governor is not None and not self.governor.control_due():
+            self.link.send_rates(int(round(s.time_s * 1000)), *self._held, TYPE_MASK_BODY_RATES)
+            return  # control shed: the stream keeps the samples' rate (companion.overload)
         core = self.core
         if self.peers is not None and core.nsb is not None:
             peers = self.peers.surroundings(s.time_s, self.mission.obstacles, core.nsb.d)
@@ -266,6 +239,7 @@ class Companion(ReadyInputs):
                 log.warning("rate setpoint beyond %g rad/s clipped (first at |w| = %.3g rad/s)",
                             MAX_RATE_RAD_S, e.max_abs_rad_s, extra={"once": "clipped"})
         self.link.send_rates(int(round(s.time_s * 1000)), step.rates, step.thrust, TYPE_MASK_BODY_RATES)
+        self._held = (step.rates, step.thrust)
         self.verdict.update(t, step.p_o, self.vehicle.reference(t)[0], s.attitude)
         cc = self.policy.climb_check
         if cc is not None:
@@ -277,24 +251,10 @@ class Companion(ReadyInputs):
             if failed is not None:
                 self._do(ev.CheckFailed(failed))
 
-    def report(self) -> dict:
+    def report(self, companions_in_process: int = 1) -> dict:
         """The companion's counters and transitions (the runner folds them into summary.json)."""
-        st = self.link.stats
-        return {"phase": self.phase.value, "exit_code": self.exit_code, "verdict": self._verdict_line,
-                "figures": self.verdict.figures(),
-                "origin": None if self.origins is None or self.origins.origin is None else {
-                    "source": self.origins.origin.source, "swarm_offset_m": self.frame.offset.tolist()},
-                **memory_mb(),
-                "mavlink": {"rx_messages": st.rx_messages, "rx_bad": st.rx_bad,
-                            "tx_setpoints": st.tx_setpoints, "tx_commands": st.tx_commands},
-                "peers": None if self.peers is None else self.peers.report(),
-                "events": [{"t": c.time_s, "from": c.old.value, "to": c.new.value, "reason": c.reason}
-                           for c in self.phases.history]}
-
-
-def _param_name(msg) -> str:
-    name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-    return name.rstrip("\x00")
+        from companion.report import companion_report
+        return companion_report(self, companions_in_process)
 
 
 _ORIGIN_MESSAGES = ("GPS_GLOBAL_ORIGIN", "HOME_POSITION", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")

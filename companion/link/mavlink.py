@@ -105,6 +105,31 @@ class MavlinkLink:
         except Exception:  # noqa: BLE001 - malformed input must never stop the loop
             self.stats.rx_bad += 1
             return None
+        return self._received(msg)
+
+    def recv_batch(self, timeout: float) -> list:
+        """The next message (waiting up to ``timeout`` wall seconds) and every one already
+        here after it, in order: what a companion that fell behind has to catch up on."""
+        first = self.recv(timeout) if timeout > 0 else None  # 0: what is here, no wait
+        out = [] if first is None else [first]
+        while True:
+            try:
+                msg = self.conn.recv_match(blocking=False)
+            except Exception:  # noqa: BLE001
+                self.stats.rx_bad += 1
+                continue
+            if msg is None:
+                return out
+            msg = self._received(msg)
+            if msg is not None:
+                out.append(msg)
+
+    def fileno(self) -> int | None:
+        """The socket to select() on (UDP and TCP links), or None."""
+        port = getattr(self.conn, "port", None)
+        return port.fileno() if hasattr(port, "fileno") else None
+
+    def _received(self, msg):
         if msg is None:
             return None
         mtype = msg.get_type()

@@ -20,6 +20,7 @@ from companion.model import displaced_point, displaced_point_velocity
 from companion.peers.clock import AUTOPILOT, BASE_NAMES, UNIX, UnixClock
 from companion.peers.codec import GOING, READY
 from companion.peers.table import AgeHistogram, shares_state_at
+from companion.peers.zenoh_link import apply_sample
 from companion.state import VehicleState
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,7 @@ class PeerExchange:
             self.table.clock = UnixClock()
         self.clock = self.table.clock
         self.time_base = None  # the base of own stamps, once the first is published
+        self.governor = None  # companion.overload.Governor in real time: sheds peer work first
 
     def on_system_time(self, time_unix_usec: int, time_boot_ms: int) -> None:
         """The autopilot's SYSTEM_TIME: learn UNIX minus autopilot time."""
@@ -80,6 +82,8 @@ class PeerExchange:
         table = self.table
         time_us = int(round(s.time_s * 1e6))
         share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
+        if share and self.governor is not None:
+            share = self.governor.share_due()
         if share:
             R = quat_to_rotation(s.attitude)
             self.source.publish(time_us, displaced_point(self.delta, s.position, R),
@@ -95,7 +99,7 @@ class PeerExchange:
                             table.missing_states(time_us, table.alive), s.time_s, self.timeout_s,
                             self.wait_timeouts, extra={"decades": "lockstep timeout"})
         else:  # real time: the freshest state; its age (in the shared base, else since arrival)
-            self.source.pump(s.time_s)
+            self._intake(s.time_s)
             if in_control:  # the ages of the data the control uses
                 for rec in table.peers.values():
                     self.ages.add(s.time_s - rec.received_at)
@@ -103,6 +107,20 @@ class PeerExchange:
         for kind, pid in table.events:
             log.info("peer %s: %s", pid, kind)
         table.events.clear()
+
+    def _intake(self, now: float) -> None:
+        """The queued peer samples; overloaded, only each peer's newest state (and every token)."""
+        g = self.governor
+        if g is None or not g.coalesce or not hasattr(self.source, "take"):
+            self.source.pump(now)
+            return
+        items = list(self.source.take())
+        newest = {item[1]: i for i, item in enumerate(items) if item[0] == "state"}
+        for i, item in enumerate(items):
+            if item[0] == "state" and newest[item[1]] != i:
+                g.coalesced += 1
+            else:
+                apply_sample(self.table, item, now)
 
     def surroundings(self, now: float, obstacles: np.ndarray, d: float) -> Surroundings:
         """The obstacles, then the peers to avoid now (stale ones with a growing radius)."""

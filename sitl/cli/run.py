@@ -35,6 +35,11 @@ def add_parser(sub) -> None:
                      help="mavlink: companions listen on PORT+i, the SITL sends from PORT+L+i with "
                           "L = max(40, vehicles), Zenoh peers listen on PORT+20+i (TCP) (default: "
                           "the mission's sitl and zenoh sections: 14540 / 14580 / 7450)")
+    run.add_argument("--companions-per-process", type=int, default=1, metavar="K",
+                     help="mavlink: K companions in each companion process, for simulation (one "
+                          "Zenoh session per process; each companion keeps its own MAVLink link, "
+                          "publisher and liveliness token); default 1: one process per vehicle, "
+                          "as deployed")
     run.add_argument("--out", type=Path, default=None, metavar="DIR",
                      help="output directory; default: a new runs/<mission>-<UTC time>/. "
                           "An existing non-empty DIR is refused unless --overwrite")
@@ -82,6 +87,8 @@ def main(args) -> int:
             if f.type in PROCESS_FAULT_TYPES:
                 return bad(f"{args.mission}: faults[{i}].type: {f.type!r} needs --transport mavlink "
                             f"(there is no link or companion process in-process)")
+    if args.companions_per_process < 1:
+        return bad(f"--companions-per-process: {args.companions_per_process}: expected an integer >= 1")
     out = _prepare_out(args, mission.spec.name)
     (out / "mission.yaml").write_text(
         f"# {args.mission} as run, every default filled in\n"
@@ -115,7 +122,8 @@ def main(args) -> int:
                 result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
                                                lockstep=lockstep, speed=args.speed or 1.0,
                                                port_base=args.port_base, report_dir=out,
-                                               progress=progress)
+                                               progress=progress,
+                                               companions_per_process=args.companions_per_process)
             except (RunError, OSError) as exc:  # a port taken is bad input (exit 2), named in one line
                 print(f"quadswarm run: {exc}", file=sys.stderr)
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
@@ -124,7 +132,9 @@ def main(args) -> int:
             from sitl.vehicle import kernels
             extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
                      "end_action": getattr(result, "end_action", None),
-                     "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled"}
+                     "physics_backend": "numpy" if kernels.rate_mode_tick_compiled is None else "compiled",
+                     "companions_per_process": args.companions_per_process,
+                     "degradation": degradation(counters)}
     if result.stopped_by is not None:
         print(f"quadswarm run: {result.stopped_by}; the summary covers the flight until then",
               file=sys.stderr)
@@ -139,6 +149,21 @@ def main(args) -> int:
         from sitl.cli.tools import plot
         plot(out, None, quiet)
     return EXIT_PASSED if summary["passed"] else EXIT_FAILED
+
+
+def degradation(links: dict) -> dict:
+    """What the companions shed under overload (:mod:`companion.overload`; only those that
+    did), and per vehicle the longest gap between setpoints the SITL saw in flight (s) and
+    its offboard failsafes."""
+    shed = {}
+    for vid, link in links.items():
+        over = (link.get("companion") or {}).get("overload") or {}
+        if over.get("max_level") or over.get("superseded_samples"):
+            shed[vid] = {k: over.get(k) for k in ("max_level", "changes", "seconds_at_level", "superseded_samples",
+                                                  "control_steps_held", "shares_skipped", "peer_samples_coalesced")}
+    sitl = {vid: link.get("sitl", {}) for vid, link in links.items()}
+    return {"companions": shed, "max_setpoint_gap_s": {v: c.get("max_setpoint_gap_s") for v, c in sitl.items()},
+            "failsafes": {v: c.get("failsafes") for v, c in sitl.items()}}
 
 
 def _print_summary(s: dict, out: Path) -> None:

@@ -40,6 +40,8 @@ from sitl.testing.link_faults import FaultyLink, has_link_faults
 from sitl.vehicle.fleet import Fleet
 from sitl.vehicle.state import P, Q
 
+TELEMETRY_PHASE_STEP = 0.6180339887  # golden ratio: vehicles' phases spread evenly over a tick
+
 __all__ = ["SitlServer", "TickTiming", "BUNDLE_MAX_BYTES", "PortInUseError"]
 
 
@@ -85,7 +87,7 @@ class SitlServer:
             spec.offboard_port_base if offboard_port_base is None else offboard_port_base,
             spec.local_port_base if local_port_base is None else local_port_base,
             self._on_message, lambda ep, msg: self.telemetry.stamp_of(ep, msg), signing_key, link)
-        self.transport.on_sent = self.gate.sent
+        self.transport.on_sent = self._on_sent
         if spec.gcs_link:
             self.transport.add_gcs(open_gcs_endpoints(
                 mission.vehicle_ids, spec.bind_address, spec.gcs_port_base if gcs_port_base is None
@@ -105,6 +107,15 @@ class SitlServer:
             self.transport.on_frame = self.tlog.write
         self.on_tick = None  # optional callback(server) after each tick (recording)
         self.timing: TickTiming | None = None  # wall-clock timing of ticks and answers (bench)
+        # in flight (mission clock running, offboard): the longest time without a setpoint, and
+        # how often the offboard failsafe struck, per vehicle
+        self.max_setpoint_gap_s = [0.0] * self.n
+        self.failsafes = [0] * self.n
+        self.watch_stream = True  # the runner turns it off when the mission time is up
+        # real time: vehicle i's telemetry goes out this fraction of a tick after the tick
+        # (independent autopilots are not phase-locked); lockstep: all at once
+        self.phase_fraction = [(i * TELEMETRY_PHASE_STEP) % 1.0 for i in range(self.n)]
+        self.phased = not self.lockstep and self.speed > 0
 
     # -- state and time -------------------------------------------------------
     @property
@@ -196,7 +207,11 @@ class SitlServer:
         for ep in self.transport.all_endpoints:
             self.heartbeats.tick(ep, hb_due)
             self.telemetry.send_due(ep)
-        self.transport.end_tick()
+        if not self.phased:
+            self.transport.end_tick()
+        else:
+            period, now = self.dt_tick / self.speed, time.monotonic()
+            self.transport.end_tick(lambda ep: now + self.phase_fraction[ep.index] * period)
         if while_waiting is not None:
             while_waiting()
         if self.lockstep:
@@ -207,13 +222,28 @@ class SitlServer:
         outputs = []
         for i, ap in enumerate(self.autopilots):
             ap.observe(self.x[i, Q])
+            failsafe = ap.failsafe
             outputs.append(ap.update(self.t, self.x[i, P], self.fleet.landed(i)))
             self.heartbeats.flush_statustext(i)
+            if self.mission_t0 is not None and self.watch_stream:
+                self._watch_stream(i, ap, failsafe)
         tm = self.mission_t
         self.fleet.step(outputs, self.faults.force(tm), self.faults.rotor_efficiency(tm))
         self.tick += 1
         if self.on_tick is not None:
             self.on_tick(self)
+
+    def _watch_stream(self, i: int, ap, failsafe_before) -> None:
+        if ap.failsafe is not None and failsafe_before is None:
+            self.failsafes[i] += 1
+        sp = ap.setpoint
+        if ap.offboard and sp is not None:
+            self.max_setpoint_gap_s[i] = max(self.max_setpoint_gap_s[i], self.t - sp.time)
+
+    def _on_sent(self, ep, stamp_ms: int) -> None:
+        self.gate.sent(ep, stamp_ms)
+        if self.timing is not None:
+            self.timing.on_sent(ep.index, stamp_ms, time.perf_counter())
 
     def _on_message(self, ep, msg) -> None:
         handler = self._handlers.get(msg.get_type())
@@ -231,5 +261,7 @@ class SitlServer:
             c = vars(ep.counters).copy()
             if self.transport.signing:  # frames dropped for a missing, wrong or replayed signature
                 c["rx_signature_rejected"] = ep.mav.signing.reject_count
+            c["max_setpoint_gap_s"] = round(self.max_setpoint_gap_s[ep.index], 6)
+            c["failsafes"] = self.failsafes[ep.index]
             out[self.mission.vehicle_ids[ep.index]] = c
         return out

@@ -117,6 +117,7 @@ class Transport:
                 enable_signing(ep.mav, signing_key, link_id=ep.index)
         self._by_sock = {ep.sock: ep for ep in self.endpoints}
         self.gcs_endpoints: list[Endpoint] = []
+        self._held: list = []  # (wall time due, endpoint, frames): bundles sent at their phase
 
     def add_gcs(self, endpoints: list[Endpoint]) -> None:
         """Ground-station links beside the vehicles' own (:mod:`sitl.mavlink.gcs`)."""
@@ -141,21 +142,41 @@ class Transport:
     # -- out ----------------------------------------------------------------
     def begin_tick(self) -> None:
         """Collect this tick's frames per endpoint (sent by end_tick); release held frames."""
+        self.flush_held()  # a previous tick's, late: before this tick's
         for ep in self.all_endpoints:
             ep.bundle = []
         self.link.release(self)
 
-    def end_tick(self) -> None:
+    def end_tick(self, send_at=None) -> None:
+        """Send this tick's frames; ``send_at(ep)``: the monotonic wall time at which an
+        endpoint's go out instead (real time: each vehicle's own telemetry phase), held
+        until :meth:`serve_until` reaches it."""
         for ep in self.all_endpoints:
             frames, ep.bundle = ep.bundle, None
-            start, size = 0, 0
-            for k, (frame, _) in enumerate(frames):
-                if size and size + len(frame) > BUNDLE_MAX_BYTES:
-                    self._send_frames(ep, frames[start:k])
-                    start, size = k, 0
-                size += len(frame)
-            if frames:
-                self._send_frames(ep, frames[start:])
+            if send_at is not None and frames:
+                self._held.append((send_at(ep), ep, frames))
+                continue
+            self._send_bundle(ep, frames)
+
+    def flush_held(self, now: float | None = None) -> None:
+        """Send the held bundles due by ``now`` (None: all of them)."""
+        if not self._held:
+            return
+        due = [h for h in self._held if now is None or h[0] <= now]
+        if due:
+            self._held = [h for h in self._held if not (now is None or h[0] <= now)]
+            for _, ep, frames in due:
+                self._send_bundle(ep, frames)
+
+    def _send_bundle(self, ep: Endpoint, frames) -> None:
+        start, size = 0, 0
+        for k, (frame, _) in enumerate(frames):
+            if size and size + len(frame) > BUNDLE_MAX_BYTES:
+                self._send_frames(ep, frames[start:k])
+                start, size = k, 0
+            size += len(frame)
+        if frames:
+            self._send_frames(ep, frames[start:])
 
     def send(self, ep: Endpoint, msg) -> None:
         """A message to the vehicle's peer, through the link."""
@@ -248,6 +269,8 @@ class Transport:
             if every is not None:
                 every()
             now = time.monotonic()
+            self.flush_held(now)
             if now >= wall_target:
                 return
-            self.wait_readable(self.all_endpoints, min(wall_target - now, 0.05))
+            until = min([wall_target] + [h[0] for h in self._held])
+            self.wait_readable(self.all_endpoints, min(until - now, 0.05))

@@ -12,14 +12,14 @@ import gc
 import logging
 import os
 import subprocess
-import sys
 import time
 
 import numpy as np
 
 from companion.model import displaced_point, displaced_point_velocity
 from sitl.mavlink.server import SitlServer
-from sitl.ports import ZENOH_PORT_OFFSET, check_free, embedded_zenoh_endpoints, local_port_offset
+from sitl.ports import ZENOH_PORT_OFFSET, check_free, local_port_offset
+from sitl.runner.companions import process_groups, spawn_companions
 from sitl.runner.end_action import await_end_action
 from sitl.runner.inproc import RunResult
 from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
@@ -41,44 +41,14 @@ def _embedded_zenoh(mission) -> bool:
     return not z.listen and not z.connect and z.mode == "peer"
 
 
-def _check_ports(mission, offboard_base: int, zenoh_base: int) -> None:
+def _check_ports(mission, offboard_base: int, zenoh_base: int, groups) -> None:
     """The companions' ports, before any process starts: a taken one is named (the SITL's
     own ports are named by its transport when it binds them)."""
     ids = mission.vehicle_ids
     ports = [(offboard_base + i, "udp", f"companion {vid}'s MAVLink port") for i, vid in enumerate(ids)]
     if _embedded_zenoh(mission):
-        ports += [(zenoh_base + i, "tcp", f"companion {vid}'s Zenoh port") for i, vid in enumerate(ids)]
+        ports += [(zenoh_base + g, "tcp", f"companion {ids[m[0]]}'s Zenoh port") for g, m in enumerate(groups)]
     check_free(ports)
-
-
-def _spawn(mission, mission_file, index: int, port: int, lockstep: bool, report, zenoh_base: int,
-           log_dir=None, busy_wait_s: float = 0.0, autopilot: str = "px4"):
-    spec = mission.spec
-    vid = mission.vehicles[index].id
-    cmd = [sys.executable, "-m", "companion", "--mission", str(mission_file), "--vehicle", vid,
-           "--mavlink", f"udpin:{spec.sitl.bind_address}:{port}"]
-    if lockstep:
-        cmd.append("--lockstep")
-    if autopilot != "px4":
-        cmd += ["--autopilot", autopilot]
-    if autopilot == "ardupilot":  # as a user flying ArduCopter does: thrust must mean thrust
-        cmd.append("--set-guid-options")
-    if busy_wait_s > 0:
-        cmd += ["--busy-wait", f"{busy_wait_s:g}"]
-    if report is not None:
-        cmd += ["--report", str(report)]
-    if _embedded_zenoh(mission):  # embedded: arrange loopback endpoints
-        listen, connect = embedded_zenoh_endpoints(zenoh_base, index)
-        cmd += [a for ep in listen for a in ("--zenoh-listen", ep)]
-        cmd += [a for ep in connect for a in ("--zenoh-connect", ep)]
-    out = None
-    if log_dir is not None:  # one log per companion in the run directory
-        out = open(log_dir / f"companion_{vid}.log", "w", encoding="utf-8")
-    try:
-        return subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
-    finally:
-        if out is not None:
-            out.close()
 
 
 def _check_children(procs, ids, expected=()) -> None:
@@ -93,8 +63,16 @@ def _check_children(procs, ids, expected=()) -> None:
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
                 port_base: int | None = None, report_dir=None,
-                progress=None, on_server=None) -> tuple[RunResult, dict]:
+                progress=None, on_server=None, companions_per_process: int = 1,
+                companion_module: str = "companion") -> tuple[RunResult, dict]:
+    """``companions_per_process``: 1, one companion process per vehicle (as deployed), or
+    K in each process (:mod:`companion.host`); ``companion_module``: the entry point of a
+    one-per-process companion (a test may wrap it)."""
     spec = mission.spec
+    groups = process_groups(len(mission.vehicles), companions_per_process)
+    if len(groups) < len(mission.vehicles) and any(f.type == "companion_crash" for f in spec.faults):
+        raise RunError("faults: companion_crash kills one companion process: it needs "
+                       "--companions-per-process 1")
     off = spec.sitl.offboard_port_base if port_base is None else port_base
     loc = spec.sitl.local_port_base if port_base is None else port_base + local_port_offset(len(mission.vehicles))
     key = None
@@ -106,15 +84,16 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
             raise RunError(str(exc)) from None
     # Polling instead of sleeping saves a wake-up per message, but only pays while
     # every process (the SITL and each companion) has a core of its own.
-    busy = BUSY_WAIT_S if lockstep and len(mission.vehicles) + 1 <= (os.cpu_count() or 1) else 0.0
+    busy = BUSY_WAIT_S if lockstep and len(groups) == len(mission.vehicles) \
+        and len(groups) + 1 <= (os.cpu_count() or 1) else 0.0  # a host serves K links: it never spins
     zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
-    _check_ports(mission, off, zenoh_base)
+    _check_ports(mission, off, zenoh_base, groups)
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,
                         local_port_base=loc, tlog_dir=report_dir, signing_key=key, busy_wait_s=busy)
     if on_server is not None:  # e.g. to attach a TickTiming (bench)
         on_server(server)
     ids = mission.vehicle_ids
-    procs = []
+    procs, children = [], []
     if progress is not None:
         server.on_event = lambda i, text: progress.event(
             server.t if server.mission_t0 is None else server.mission_t, f"{ids[i]}: {text}")
@@ -132,9 +111,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     end_action = None
     try:
         reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
-        procs = [_spawn(mission, mission_file, i, off + i, lockstep, reports[i], zenoh_base, report_dir,
-                        busy, server.setups[i].autopilot)
-                 for i in range(len(ids))]
+        children, procs = spawn_companions(mission, mission_file, groups, [off + i for i in range(len(ids))],
+                                           lockstep, reports, zenoh_base, report_dir, busy,
+                                           [su.autopilot for su in server.setups], _embedded_zenoh(mission),
+                                           companion_module)
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
             _check_children(procs, ids)
@@ -179,6 +159,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 record()
                 recorded = k
                 wall_end = time.perf_counter()  # the companions' end action is not flight time
+                server.watch_stream = False
                 alive = [p for i, p in enumerate(procs) if i not in crashed]
                 end_action = await_end_action(server, alive, [v for i, v in enumerate(ids) if i not in crashed],
                                               spec.end_action, None if lockstep else speed)
@@ -191,10 +172,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        for p in procs:
+        for p in children:
             if p.poll() is None:
                 p.terminate()
-        for p in procs:
+        for p in children:
             try:
                 p.wait(timeout=5)
             except subprocess.TimeoutExpired:

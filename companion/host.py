@@ -1,0 +1,275 @@
+"""``python -m companion.host``: several companions in one process, for simulation
+(``quadswarm run --companions-per-process K``; a deployment runs one companion per
+process, ``python -m companion``).
+
+Each hosted companion is the same :class:`companion.process.Companion` with its own
+MAVLink link, its own Zenoh publisher and liveliness token (one session per process,
+:mod:`companion.host_peers`), its own log file and report. One thread serves them
+all: it select()s on every link and on a pipe Zenoh's callbacks write to, and hands
+each batch of messages to its companion (:meth:`Loop.on_batch`). A lockstep wait for
+peers' states serves the other companions meanwhile (:meth:`Host.serve`), so the
+co-hosted ones publish their states of the step and the wait ends. In real time the
+companions share one :class:`companion.overload.LoadMeter`: the process's busy time.
+"""
+
+from __future__ import annotations
+
+import sys
+import types
+
+if __name__ == "__main__":  # as companion/__main__.py: no MAVLink 1 "all" dialect (~5 MB per process)
+    sys.modules.setdefault("pymavlink.dialects.v10.all", types.ModuleType("pymavlink.dialects.v10.all"))
+
+import argparse  # noqa: E402
+import gc  # noqa: E402
+import logging  # noqa: E402
+import select  # noqa: E402
+import signal  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+from companion.core.phases import EXIT_BAD_INPUT, EXIT_LINK, Phase  # noqa: E402
+from companion.link.mavlink import LinkError  # noqa: E402
+
+log = logging.getLogger("companion.host")
+CURRENT = [None]  # the vehicle id whose companion is running now (log routing)
+
+
+class Hosted:
+    """One companion of the host and where it stands."""
+
+    def __init__(self, vid: str, comp, report_path):
+        self.vid, self.comp, self.report_path = vid, comp, report_path
+        self.fd = comp.link.fileno()
+        self.connected = False
+        self.finishing_until = None  # monotonic deadline of the wait for a parameter's echo
+        self.exit_code = None
+        self.closed = False
+
+
+class Host:
+    def __init__(self, hosted: list[Hosted], meter=None, stop=None, on_finished=None):
+        self.hosted = hosted
+        self.on_finished = on_finished  # on_finished(h): close it, write its report
+        self.meter = meter
+        self.stop = stop
+        self.stack: list[Hosted] = []  # companions inside a batch (a lockstep wait serves the others)
+        self.wake_fd = None
+        self.blocked: set = set()  # the ids in the stack (shared with the bus)
+        self._by_fd = {h.fd: h for h in hosted}
+
+    def active(self):
+        return [h for h in self.hosted if h.exit_code is None]
+
+    def run(self, heartbeat_timeout_s: float) -> None:
+        deadline = time.monotonic() + heartbeat_timeout_s
+        while self.active():
+            for h in self.active():
+                h.comp.link.send_heartbeat_if_due()
+                if not h.connected:
+                    if time.monotonic() > deadline:
+                        self._guarded(h, lambda: self._fail(h, f"no autopilot heartbeat within "
+                                                               f"{heartbeat_timeout_s:g} s", EXIT_LINK))
+                elif h.finishing_until is None:
+                    self._guarded(h, lambda: h.comp.wall_events(self.stop))
+                    if h.comp.phase is Phase.DONE:
+                        h.finishing_until = time.monotonic() + 1.0
+                if h.finishing_until is not None and not h.comp.restoring(h.finishing_until):
+                    h.exit_code = h.comp.exit_code
+                if h.exit_code is not None and self.on_finished is not None:
+                    self._guarded(h, lambda: self.on_finished(h))  # its token goes, its report is there
+            self.serve(0.05)
+
+    def serve(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for messages on the links of companions not inside a
+        batch now (or a peer sample from another process), and hand them over."""
+        fds = [h.fd for h in self.hosted if h.exit_code is None and h not in self.stack]
+        if self.wake_fd is not None:
+            fds.append(self.wake_fd)
+        ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
+        for fd in ready:
+            if fd == self.wake_fd:
+                self.on_wake()
+                continue
+            h = self._by_fd[fd]
+            if h.exit_code is None and h not in self.stack:
+                self._guarded(h, lambda: self._batch(h, h.comp.link.recv_batch(0.0)))
+
+    on_wake = staticmethod(lambda: None)  # the bus drains its pipe (set by main)
+
+    def _batch(self, h: Hosted, msgs) -> None:
+        comp = h.comp
+        if not h.connected:  # as wait_heartbeat: nothing counts before the autopilot's heartbeat
+            hb = comp.link.heartbeat
+            if hb is None:
+                return
+            h.connected = True
+            comp.connected(hb)
+            msgs = msgs[next((i + 1 for i, m in enumerate(msgs) if m is hb), 0):]
+        if h.finishing_until is not None:
+            comp.restoring(h.finishing_until, msgs)
+            return
+        t0 = time.perf_counter()
+        comp.on_batch(msgs)
+        if self.meter is not None and len(self.stack) == 1:  # nested batches are inside this one
+            self.meter.add(time.perf_counter() - t0)
+
+    def _guarded(self, h: Hosted, fn) -> None:
+        """Run ``fn`` as companion ``h`` (its log, the batch stack); a link error ends it."""
+        prev = CURRENT[0]
+        CURRENT[0] = h.vid
+        self.stack.append(h)
+        self.blocked.add(h.vid)
+        try:
+            fn()
+        except LinkError as exc:
+            self._fail(h, f"{exc}; is the autopilot running and sending to this endpoint?", EXIT_LINK)
+        finally:
+            self.stack.pop()
+            self.blocked.discard(h.vid)
+            CURRENT[0] = prev
+
+    def _fail(self, h: Hosted, text: str, code: int) -> None:
+        log.error("%s", text)
+        h.exit_code = code
+
+
+class _Route(logging.Handler):
+    """Each record to the log of the companion running now (else the host's stderr)."""
+
+    def __init__(self, streams: dict):
+        super().__init__()
+        self.streams = streams
+
+    def emit(self, record) -> None:
+        vid = CURRENT[0]
+        stream = self.streams.get(vid, sys.stderr)
+        try:
+            stream.write(f"companion {vid or 'host'}: {record.getMessage()}\n")
+            stream.flush()
+        except Exception:  # noqa: BLE001
+            self.handleError(record)
+
+
+class _PerVehicle(dict):
+    """A LimitFilter's counts kept per hosted vehicle: 'once' means once per companion."""
+
+    def get(self, key, default=None):
+        return super().get((CURRENT[0], key), default)
+
+    def __setitem__(self, key, value):
+        super().__setitem__((CURRENT[0], key), value)
+
+
+def _route_logs(vids, log_dir) -> dict:
+    streams = {} if log_dir is None else {
+        v: open(Path(log_dir) / f"companion_{v}.log", "w", encoding="utf-8") for v in vids}
+    root = logging.getLogger("companion")
+    root.handlers[:] = [_Route(streams)]
+    root.setLevel(logging.INFO)
+    root.propagate = False
+    return streams
+
+
+def _per_vehicle_limits() -> None:
+    from companion.logs import LimitFilter
+    for logger in list(logging.Logger.manager.loggerDict.values()):
+        for f in getattr(logger, "filters", []):
+            if isinstance(f, LimitFilter) and not isinstance(f.counts, _PerVehicle):
+                f.counts = _PerVehicle()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mission", required=True, metavar="FILE")
+    p.add_argument("--vehicle", action="append", required=True, metavar="ID",
+                   help="a vehicle to fly (repeatable; each with its --mavlink, in order)")
+    p.add_argument("--mavlink", action="append", required=True, metavar="CONNECTION")
+    p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
+    p.add_argument("--set-guid-options", action="store_true")
+    p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
+    p.add_argument("--lockstep", action="store_true")
+    p.add_argument("--report-dir", default=None, metavar="DIR",
+                   help="write companion_<ID>.json for each vehicle on its exit")
+    p.add_argument("--log-dir", default=None, metavar="DIR", help="write companion_<ID>.log for each vehicle")
+    p.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT")
+    p.add_argument("--zenoh-connect", action="append", default=None, metavar="ENDPOINT")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m companion.host", description=__doc__.splitlines()[0])
+    add_arguments(p)
+    args = p.parse_args(argv)
+    from companion.launch import build_companion, close_companion
+    from companion.mission import MissionError, load_mission
+    from companion.overload import LoadMeter
+    from companion.peers.zenoh_link import ZenohSettings
+    from companion.host_peers import HostBus
+
+    if len(args.vehicle) != len(args.mavlink):
+        print(f"--vehicle and --mavlink: {len(args.vehicle)} vehicles but {len(args.mavlink)} "
+              f"connections; give one --mavlink per --vehicle", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        mission = load_mission(args.mission)
+        for vid in args.vehicle:
+            mission.vehicle(vid)
+    except MissionError as exc:
+        print(exc, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    streams = _route_logs(args.vehicle, args.log_dir)
+    stopping = []
+    signal.signal(signal.SIGTERM, lambda s, f: stopping.append(s))
+    signal.signal(signal.SIGINT, lambda s, f: stopping.append(s))
+    z = mission.flight.zenoh
+    settings = ZenohSettings(mode=z.mode, listen=args.zenoh_listen if args.zenoh_listen is not None else z.listen,
+                             connect=args.zenoh_connect if args.zenoh_connect is not None else z.connect,
+                             config_file=z.config_file)
+    bus = None
+    if len(mission.vehicles) > 1:
+        try:
+            bus = HostBus(mission.flight.swarm, settings)
+        except Exception as exc:  # noqa: BLE001 - zenoh reports config/bind errors as exceptions
+            log.error("cannot open the Zenoh session: %s", exc)
+            return EXIT_LINK
+    meter = None if args.lockstep else LoadMeter()
+    hosted, codes = [], {}
+    try:
+        for vid, conn in zip(args.vehicle, args.mavlink):
+            CURRENT[0] = vid
+            comp = build_companion(mission, vid, conn, 57600, args.autopilot, args.set_guid_options,
+                                   None if bus is None else (lambda table, vid=vid: bus.join(vid, table)),
+                                   args.lockstep, "auto", 0.0, None, None, meter)
+            if isinstance(comp, int):
+                codes[vid] = comp
+                continue
+            report = None if args.report_dir is None else Path(args.report_dir) / f"companion_{vid}.json"
+            hosted.append(Hosted(vid, comp, report))
+        CURRENT[0] = None
+        _per_vehicle_limits()
+        def finished(h):
+            if not h.closed:
+                h.closed = True
+                close_companion(h.comp, h.report_path, len(args.vehicle))
+        host = Host(hosted, meter, lambda: bool(stopping), finished)
+        if bus is not None:
+            bus.serve, host.wake_fd, host.on_wake = host.serve, bus.wake_r, bus.drain_wake
+            host.blocked = bus.blocked
+        gc.freeze()
+        host.run(args.heartbeat_timeout)
+    finally:
+        for h in hosted:
+            CURRENT[0] = h.vid
+            codes[h.vid] = h.comp.exit_code if h.exit_code is None else h.exit_code
+            if not h.closed:
+                h.closed = True
+                close_companion(h.comp, h.report_path, len(args.vehicle))
+        CURRENT[0] = None
+        if bus is not None:
+            bus.close()
+        for s in streams.values():
+            s.close()
+    return next((codes[v] for v in args.vehicle if codes.get(v)), 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""The runner's companion processes: one per vehicle (``python -m companion``, as
+deployed), or ``K`` companions per process (``python -m companion.host``,
+``--companions-per-process K``, for simulation).
+
+Each vehicle gets a handle with ``poll()`` (its companion's exit code, None while
+it flies) and ``kill()``: a hosted companion's exit code is in the report it
+writes when it finishes (its host may fly on), or its host's exit code.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from sitl.ports import embedded_zenoh_endpoints
+
+
+def process_groups(n: int, per_process: int) -> list[list[int]]:
+    """Vehicle indices per process, in order: ``per_process`` each, the last fewer."""
+    k = max(1, int(per_process))
+    return [list(range(i, min(i + k, n))) for i in range(0, n, k)]
+
+
+class VehicleHandle:
+    """One vehicle's companion: its own process, or its place in a host."""
+
+    def __init__(self, proc, report=None, hosted: bool = False):
+        self.proc, self.report, self.hosted = proc, report, hosted
+
+    def poll(self):
+        if self.hosted and self.report is not None and self.report.exists():
+            try:
+                return int(json.loads(self.report.read_text())["exit_code"])
+            except (OSError, ValueError, KeyError, TypeError):
+                pass  # being written: the host's code, or still flying
+        return self.proc.poll()
+
+    def kill(self) -> None:
+        self.proc.kill()
+
+
+def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, zenoh_base, log_dir,
+                     busy_wait_s, autopilots, embedded_zenoh: bool, module: str = "companion"):
+    """Start the companion processes; (the processes, one VehicleHandle per vehicle).
+    ``module``: the one-per-process entry point (a test may wrap it, e.g. to slow it)."""
+    spec = mission.spec
+    ids = mission.vehicle_ids
+    procs, handles = [], [None] * len(ids)
+    for g, members in enumerate(groups):
+        hosted = len(members) > 1
+        cmd = [sys.executable, "-m", "companion.host" if hosted else module, "--mission", str(mission_file)]
+        for i in members:
+            cmd += ["--vehicle", ids[i], "--mavlink", f"udpin:{spec.sitl.bind_address}:{ports[i]}"]
+        if lockstep:
+            cmd.append("--lockstep")
+        autopilot = autopilots[members[0]]
+        if autopilot != "px4":
+            cmd += ["--autopilot", autopilot]
+        if autopilot == "ardupilot":  # as a user flying ArduCopter does: thrust must mean thrust
+            cmd.append("--set-guid-options")
+        if busy_wait_s > 0 and not hosted:
+            cmd += ["--busy-wait", f"{busy_wait_s:g}"]
+        if hosted:
+            if reports[members[0]] is not None:
+                cmd += ["--report-dir", str(reports[members[0]].parent)]
+            if log_dir is not None:
+                cmd += ["--log-dir", str(log_dir)]
+        elif reports[members[0]] is not None:
+            cmd += ["--report", str(reports[members[0]])]
+        if embedded_zenoh:  # embedded: arrange loopback endpoints, one Zenoh session per process
+            listen, connect = embedded_zenoh_endpoints(zenoh_base, g)
+            cmd += [a for ep in listen for a in ("--zenoh-listen", ep)]
+            cmd += [a for ep in connect for a in ("--zenoh-connect", ep)]
+        out = None
+        if log_dir is not None:  # a host's companions write their own logs; its own output here
+            name = f"companion_{ids[members[0]]}.log" if not hosted else \
+                f"companion_host_{ids[members[0]]}-{ids[members[-1]]}.log"
+            out = open(log_dir / name, "w", encoding="utf-8")
+        try:
+            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+        finally:
+            if out is not None:
+                out.close()
+        procs.append(proc)
+        for i in members:
+            handles[i] = VehicleHandle(proc, reports[i], hosted)
+    return procs, handles
