@@ -8,10 +8,12 @@ pair's closest distance, the outage's closest pair and when sharing resumed.
 """
 
 import json
+import re
 import time
 
 import numpy as np
 import pytest
+import yaml
 
 from conftest import MISSIONS
 from hosts_swarm import HostsSwarm, pair_minima, wait_for
@@ -120,3 +122,42 @@ def test_the_router_killed_for_two_seconds_mid_flight(swarm):
           json.dumps({k: round(v, 3) for k, v in sorted(resumed.items())}))
     assert max(resumed.values()) <= 2.0, resumed
     _ages(s)
+
+
+def test_a_host_with_a_wrong_zenoh_password_refuses_to_take_off(swarm, tmp_path):
+    """Zenoh user/password on the router (its dictionary) and on each host's companions;
+    host B's password is wrong: its companions hear nobody, and with the start barrier
+    (companion.peer_wait_s) every companion stays on the ground, saying why in one line."""
+    (tmp_path / "credentials.txt").write_text("host-a:secret-a\nhost-b:secret-b\n")
+    router_cfg = tmp_path / "router.json5"
+    router_cfg.write_text(json.dumps({"transport": {"auth": {"usrpwd": {
+        "dictionary_file": str(tmp_path / "credentials.txt")}}}}))
+    host_cfg = {}
+    for host, password in (("A", "secret-a"), ("B", "not-the-password")):
+        host_cfg[host] = tmp_path / f"zenoh_{host}.json5"
+        host_cfg[host].write_text(json.dumps({"transport": {"auth": {"usrpwd": {
+            "user": f"host-{host.lower()}", "password": password}}}}))
+    data = yaml.safe_load(MISSION.read_text())
+    data.setdefault("companion", {})["peer_wait_s"] = 8.0
+    mission = tmp_path / "hosts_auth.yaml"
+    mission.write_text(yaml.safe_dump(data))
+    s = swarm(mission=mission, zenoh_config=host_cfg, router_config=router_cfg)
+    s.start_router()
+    s.start_vehicles()
+    codes = s.wait_companions(60)
+    assert codes == {v: 1 for v in s.companions}, (codes, s.logs())
+    t, p = s.truth()
+    for vid, host in (("Q1", "A"), ("Q2", "A"), ("Q3", "B"), ("Q4", "B")):
+        log = s.watch.text(vid)
+        refusals = [line for line in log.splitlines() if "refusing to take off" in line]
+        assert len(refusals) == 1, (vid, log)
+        named = set(re.search(r"peers (.*?) not heard", refusals[0]).group(1).split(", "))
+        # B's hear nobody; A's miss B's (and a neighbour that gave up a moment before)
+        expected = set(s.mission.vehicle_ids) - {vid} if host == "B" else {"Q3", "Q4"}
+        assert named == expected if host == "B" else named >= expected, refusals[0]
+        print(refusals[0])
+        seen = set(s.report(vid)["peers"]["seen"])
+        assert seen == ({"Q1", "Q2"} - {vid} if host == "A" else set()), (vid, seen)
+        if host == "B":
+            assert "would take this companion" in log, log
+        assert float(np.min(p[vid][:, 2])) > -0.2, (vid, "left the ground")  # p_o rests 0.1 m up
