@@ -8,6 +8,7 @@ pair's closest distance, the outage's closest pair and when sharing resumed.
 """
 
 import json
+import os
 import re
 import time
 
@@ -35,9 +36,13 @@ def swarm(network, tmp_path):
         swarms.append(s)
         return s
 
+    load = os.getloadavg()[0]
     yield make
     for s in swarms:
         s.close()
+    # real time on a shared machine: the figures above depend on what else runs
+    print(f"load average (1 min) at the start {load:.2f}, at the end {os.getloadavg()[0]:.2f} "
+          f"on {os.cpu_count()} CPUs")
 
 
 def _engaged(s: HostsSwarm) -> float:

@@ -1,7 +1,9 @@
 """``quadswarm router`` on loopback: companions' peer sessions in client mode exchange
 states and liveliness through it, through two meshed routers, across a router restart,
-and when they start before it; bad input is one line and exit 2."""
+and when they start before it; over TLS; bad input is one line and exit 2."""
 
+import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -16,10 +18,10 @@ from sitl.testing.pytest_plugin import as_in_a_terminal
 
 
 class Router:
-    def __init__(self, port: int, *args):
+    def __init__(self, port: int, *args, scheme: str = "tcp", host: str = "127.0.0.1"):
         self.port = port
         self.proc = subprocess.Popen([sys.executable, "-m", "sitl", "router", "--listen",
-                                      f"tcp/127.0.0.1:{port}", *map(str, args)],
+                                      f"{scheme}/{host}:{port}", *map(str, args)],
                                      stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                                      preexec_fn=as_in_a_terminal)
         self.lines = []
@@ -43,8 +45,8 @@ class Router:
 def routers():
     made = []
 
-    def start(port, *args) -> Router:
-        r = Router(port, *args)
+    def start(port, *args, **kw) -> Router:
+        r = Router(port, *args, **kw)
         made.append(r)
         return r
 
@@ -137,3 +139,45 @@ def test_bad_input_is_one_line_and_exit_2(routers, tmp_path):
         r = subprocess.run([sys.executable, "-m", "sitl", "router", *map(str, args)],
                            capture_output=True, text=True, timeout=30)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and expected in r.stderr, (args, r.stderr)
+
+
+def _certificates(tmp_path):
+    """A CA and the router's certificate for localhost / 127.0.0.1, made with openssl."""
+    if shutil.which("openssl") is None:
+        pytest.skip("no openssl to make the test's certificates")
+
+    def ssl(*args):
+        subprocess.run(["openssl", *map(str, args)], check=True, capture_output=True, timeout=60)
+    ssl("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", tmp_path / "ca.key", "-out",
+        tmp_path / "ca.pem", "-days", "1", "-subj", "/CN=quadswarm test CA")
+    ssl("req", "-newkey", "rsa:2048", "-nodes", "-keyout", tmp_path / "router.key", "-out",
+        tmp_path / "router.csr", "-subj", "/CN=localhost")
+    (tmp_path / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    ssl("x509", "-req", "-in", tmp_path / "router.csr", "-CA", tmp_path / "ca.pem", "-CAkey",
+        tmp_path / "ca.key", "-CAcreateserial", "-out", tmp_path / "router.pem", "-days", "1",
+        "-extfile", tmp_path / "ext.cnf")
+
+
+def test_clients_reach_a_tls_router_only_with_its_ca(routers, tmp_path):
+    """TLS through Zenoh's config: the router's key and certificate, the clients' root CA."""
+    _certificates(tmp_path)
+    server = tmp_path / "router.json5"
+    server.write_text(json.dumps({"transport": {"link": {"tls": {
+        "listen_private_key": str(tmp_path / "router.key"), "listen_certificate": str(tmp_path / "router.pem")}}}}))
+    client = tmp_path / "client.json5"
+    client.write_text(json.dumps({"transport": {"link": {"tls": {"root_ca_certificate": str(tmp_path / "ca.pem")}}}}))
+    port = free_port_base()
+    routers(port, "--config", server, scheme="tls", host="localhost")
+    made = []
+    try:
+        for vid, cfg in (("Q1", client), ("Q2", client), ("Q3", None)):
+            made.append(ZenohPeers("tls", vid, ZenohSettings(mode="client", connect=[f"tls/localhost:{port}"],
+                                                             config_file=None if cfg is None else str(cfg)),
+                                   PeerTable(vid)))
+        q1, q2, q3 = made
+        wait_for(lambda: _hears(q1, q2, "Q1"), 10, "Q2 to hear Q1 over TLS")
+        assert q3.session is None  # no CA: the router's certificate is not trusted
+        assert not _hears(q1, q3, "Q1") and q3.table.alive == set()
+    finally:
+        for c in made:
+            c.close()
