@@ -29,8 +29,21 @@ def test_quick_bench_reports_every_figure(tmp_path):
     assert [(row["vehicles"], row["share_rate_hz"]) for row in c["rows"]] == [(1, None), (4, None), (4, 25.0)]
     assert [row["vehicles"] for row in c["zenoh_exchange_only"]] == [4]
     assert c["zenoh_exchange_only"][0]["rounds_per_s"] > 0
+    pp = c["per_process"]  # K companions per process, lockstep
+    assert [(row["vehicles"], row["companions_per_process"]) for row in pp["rows"]] == [(4, 1), (4, 2), (4, 4)]
+    for row in pp["rows"]:
+        assert row["real_time_factor"] > 0 and row["lockstep_timeouts"] == 0 and row["stopped_by"] is None
+        assert row["cpu_s_per_sim_s"] > 0 and row["pss_mb_per_vehicle"] > 0
+    assert pp["rows"][2]["pss_mb_per_vehicle"] < pp["rows"][0]["pss_mb_per_vehicle"]  # one interpreter for 4
+    assert pp["best"]["4"]["best_companions_per_process"] in (1, 2, 4)
+    fr = res["d_realtime"]["free_running"]  # 4 vehicles at --speed 1, one process each
+    assert fr["vehicles"] == 4 and fr["sim_time_s"] > 4.9 and fr["max_setpoint_gap_s"] > 0
+    assert isinstance(fr["gaps_below_half_loss_timeout"], bool) and fr["failsafes"] >= 0
     rows = res["d_realtime"]["rows"]
     assert rows and all(0.0 < row["answered_fraction"] <= 1.0 for row in rows)
     assert rows[0]["jitter_p99_ms"] is not None
     e = res["e_memory"]
     assert e["companion_peak_rss_mb_max"] > 10 and e["companions_measured"] >= 5
+    assert e["companion_pss_mb_one_per_process"] > 10 and e["largest_k"] == 4
+    assert 0 < e["companion_pss_mb_per_vehicle_largest_k"] < e["companion_pss_mb_one_per_process"]
+    assert e["runner_vehicles"] == 4 and e["runner_growth_mb_per_vehicle_minute"] is not None

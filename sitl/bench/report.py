@@ -40,6 +40,15 @@ def table(result: dict):
         for row in c.get("zenoh_exchange_only", []):
             t.add_row(f"(c) Zenoh exchange alone, {row['vehicles']} processes: rounds/s (ceiling)",
                       f"{f(row['rounds_per_s'])} ({f(row['ceiling_real_time_factor'], '{:.1f}x')})", "")
+        pp = c.get("per_process") or {}
+        for row in pp.get("rows", []):
+            t.add_row(f"(c) lockstep, {row['vehicles']} vehicles, {row['companions_per_process']} per process: "
+                      f"real-time factor, CPU s per sim s",
+                      f"{f(row['real_time_factor'], '{:.2f}x')}, {f(row['cpu_s_per_sim_s'], '{:.2f}')}", "")
+        for n, b in pp.get("best", {}).items():
+            t.add_row(f"(c) {n} vehicles, best K = {b['best_companions_per_process']} (K = 1)",
+                      f"{f(b['real_time_factor'], '{:.2f}x')} ({f(b['one_per_process'], '{:.2f}x')})",
+                      f">= {b['target']:g}x" if b["target"] else "")
     d = result.get("d_realtime")
     if d:
         for row in d["rows"]:
@@ -48,10 +57,26 @@ def table(result: dict):
                       f"{f(row['state_to_setpoint_p99_ms'], '{:.2f}')} ms, {row['answered_fraction']:.1%}",
                       "p99 <= 2 ms")
         t.add_row("(d) largest count holding 100 Hz", str(d["largest_count_holding_100hz"]), ">= 32")
+        fr = d.get("free_running")
+        if fr:
+            t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process: passed, failsafes, "
+                      f"max setpoint gap", f"{fr['passed']}, {fr['failsafes']}, {f(fr['max_setpoint_gap_s'], '{:.3f}')} s",
+                      f"True, 0, < {fr['half_loss_timeout_s']:g} s")
     e = result.get("e_memory")
     if e:
         t.add_row("(e) companion peak RSS, max", f(e["companion_peak_rss_mb_max"], "{:.1f} MB"), "<= 60 MB")
         t.add_row("(e) companion PSS / USS at exit, median",
                   f"{f(e['companion_pss_mb_median'], '{:.1f}')} / {f(e['companion_uss_mb_median'], '{:.1f}')} MB", "")
         t.add_row("(e) SITL per vehicle (heap)", f(e["sitl_kb_per_vehicle"], "{:.1f} kB"), "")
+        if "companion_pss_mb_one_per_process" in e:
+            t.add_row("(e) companion PSS, one per process", f(e["companion_pss_mb_one_per_process"], "{:.1f} MB"),
+                      "<= 45 MB")
+            k = e.get("largest_k")
+            t.add_row(f"(e) PSS per vehicle at K = 16 (largest K measured: {k})",
+                      f"{f(e['companion_pss_mb_per_vehicle_k16'], '{:.1f} MB')} "
+                      f"({f(e['companion_pss_mb_per_vehicle_largest_k'], '{:.1f} MB')})", "<= 12 MB")
+        if "runner_growth_mb_per_vehicle_minute" in e:
+            t.add_row("(e) runner memory growth per vehicle per simulated minute (per vehicle-hour)",
+                      f"{f(e['runner_growth_mb_per_vehicle_minute'], '{:.4f}')} MB "
+                      f"({f(e['runner_memory_mb_per_vehicle_hour'], '{:.3f}')} MB)", "<= 0.1 MB")
     return t

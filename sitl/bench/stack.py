@@ -3,6 +3,7 @@ in lockstep, and in real time with control-period jitter and latencies."""
 
 from __future__ import annotations
 
+import resource
 from pathlib import Path
 
 import numpy as np
@@ -39,14 +40,24 @@ def _grid_spec(n: int, duration_s: float) -> dict:
     return base
 
 
-def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process and its waited-for children so far."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False, per_process: int = 1,
+               speed: float = 1.0):
+    """One run over MAVLink + Zenoh; (mission, result, server, companion memory). The result
+    also carries ``cpu_s``: the CPU seconds of the runner and the companions together (a
+    figure the other processes on the machine disturb less than the wall time)."""
     from sitl.runner.mavlink_run import run_mavlink
     from sitl.mavlink.timing import TickTiming
     from sitl.ports import free_port_base
 
     path = _mission_file(spec, tmp, spec["name"])
     mission = parse_mission(spec, str(path), base_dir=tmp)
-    run_dir = tmp / f"run_{spec['name']}_{'lock' if lockstep else 'rt'}"
+    run_dir = tmp / f"run_{spec['name']}_{'lock' if lockstep else 'rt'}_k{per_process}"
     run_dir.mkdir()
     holder = {}
 
@@ -55,12 +66,16 @@ def _run_stack(spec: dict, tmp: Path, lockstep: bool, timing: bool = False):
         if timing:
             server.timing = TickTiming(len(mission.vehicles))
 
-    result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=1.0,
+    cpu0 = _cpu_s()
+    result, links = run_mavlink(mission, path, None, lockstep=lockstep, speed=speed,
                                 port_base=free_port_base(len(mission.vehicles)),
-                                report_dir=run_dir, on_server=attach)
+                                report_dir=run_dir, on_server=attach, companions_per_process=per_process)
+    result.cpu_s = _cpu_s() - cpu0
+    result.links = links
     if result.interrupted:  # Ctrl-C reached the run: stop the bench too
         raise KeyboardInterrupt
-    mem = [{k: c["companion"][k] for k in ("peak_rss_mb", "pss_mb", "uss_mb") if k in c["companion"]}
+    keys = ("peak_rss_mb", "pss_mb", "uss_mb", "pss_mb_per_companion", "companions_in_process")
+    mem = [{k: c["companion"][k] for k in keys if k in c["companion"]}
            | {"vehicles": len(mission.vehicles)} for c in links.values() if "companion" in c]
     return mission, result, holder["server"], mem
 
