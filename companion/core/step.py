@@ -14,17 +14,24 @@ clocks or files.
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from companion.control import compiled_step
 from companion.control.guidance import Reference, controller_model, make_guidance, yaw_gains
 from companion.control.prediction import predict_state
 from companion.control.saturated import control, displaced_point, displaced_point_velocity, yaw_torque
 from companion.control.setpoints import RateLoopModel, rate_setpoint
+from companion.core.events import OutputNotFinite, RateClipped
 from companion.core.limits import limit_setpoint
 from companion.frames import quat_to_rotation
+from companion.logs import LimitFilter
 from companion.state import VehicleState, hover_wrench, wrench
+
+log = logging.getLogger(__name__)
+log.addFilter(LimitFilter())
 
 
 @dataclass(frozen=True)
@@ -58,10 +65,15 @@ class ControlCore:
     """The control step for a group of vehicles of a mission (the companion's group
     is its own vehicle). ``rate_model``: the autopilot's rate loop, for body-rate
     setpoints (None: torque level, the in-process runner). ``initial_wrench``: what
-    the prediction assumes was held before the first step (default: hover)."""
+    the prediction assumes was held before the first step (default: hover).
+
+    ``backend``: for one vehicle (the companion's core), "auto" steps through the compiled
+    kernel (:mod:`companion.control.compiled_step`) when numba is installed, else numpy;
+    "numpy" and "compiled" force one ("python": the kernel uncompiled, for tests). A batch
+    (several vehicles, or an ``initial_wrench`` with a vehicle axis) always takes numpy."""
 
     def __init__(self, mission, vehicles, rate_model: RateLoopModel | None = None,
-                 initial_wrench=None):
+                 initial_wrench=None, backend: str = "auto"):
         self.model = controller_model(mission)
         self.yaw = yaw_gains(mission)
         self.guidance = make_guidance(mission, vehicles)
@@ -70,6 +82,33 @@ class ControlCore:
         self.dt = 1.0 / flight.control_rate_hz
         self.horizon = 0.5 * self.dt + flight.controller.latency_s
         self.last_wrench = hover_wrench(self.model.mass) if initial_wrench is None else initial_wrench
+        self._compiled = self._select(backend, len(self.guidance.vehicles) == 1 and np.ndim(self.last_wrench) == 1)
+
+    def _select(self, backend: str, single: bool):
+        """The compiled step for one vehicle where asked and possible (warmed up now), else None."""
+        if backend not in compiled_step.BACKENDS:
+            raise ValueError(f"backend must be one of {compiled_step.BACKENDS}, not {backend!r}")
+        if backend == "compiled" and not compiled_step.available():
+            raise ValueError("backend 'compiled' needs numba: pip install 'quadswarm[fast]'")
+        if not single or backend == "numpy":
+            return None
+        if backend == "auto" and not compiled_step.available():
+            log.info("control step: the numpy path (numba is not installed; pip install -e '.[fast]' "
+                     "for the compiled step)", extra={"once": "control step"})
+            return None
+        if backend == "python":
+            return compiled_step.CompiledStep(self, python=True)
+        first = compiled_step.warm_up(self)
+        log.info("control step: compiled (numba; first call %.0f ms, at start-up)", first * 1e3,
+                 extra={"once": "control step"})
+        return compiled_step.CompiledStep(self)
+
+    @property
+    def backend(self) -> str:
+        """"compiled" (or "python") where this core steps through the kernel, else "numpy"."""
+        if self._compiled is None:
+            return "numpy"
+        return "python" if self._compiled.kernel is not compiled_step.compiled.control_step_compiled else "compiled"
 
     @property
     def hover_thrust(self) -> float:
@@ -84,11 +123,15 @@ class ControlCore:
     def restart_reference(self) -> None:
         """The reference filter starts again where the vehicle is (a re-engagement)."""
         self.guidance.restart()
+        if self._compiled is not None:
+            self._compiled.restart()
 
     def step(self, state: VehicleState, peers: Surroundings, t: float) -> Step:
         """One control step at mission time ``t`` for the sampled ``state``."""
         m, h = self.model, self.horizon
         single = np.ndim(state.position) == 1
+        if single and self._compiled is not None:
+            return self._step_compiled(state, peers, t)
         R = quat_to_rotation(state.attitude)
         # The control law acts on the state and reference when the command takes effect.
         pc_h, R_h, vb_h, w_h = predict_state(m, state.position, R, state.velocity_body, state.rates,
@@ -120,3 +163,16 @@ class ControlCore:
                 out.thrust = np.array([f for _, f in limited])
         return out
 
+    def _step_compiled(self, state: VehicleState, peers: Surroundings, t: float) -> Step:
+        """:meth:`step` for one vehicle through the kernel (equal to the numpy path to 1e-9)."""
+        o = self._compiled.step(state, peers, t, self.last_wrench, self.rate_model)
+        self.last_wrench = o[0:4]
+        r = o[4:13].reshape(3, 1, 3)
+        out = Step(o[0:4], Reference(r[0], r[1], r[2], np.array([int(o[20])])), o[13:16])
+        if self.rate_model is not None:
+            out.rates, out.thrust = o[16:19], float(o[19])
+            if o[21]:
+                out.events.append(OutputNotFinite())
+            elif o[22]:
+                out.events.append(RateClipped(float(o[23])))
+        return out

@@ -1,0 +1,112 @@
+"""Two or more active avoidance rows in the compiled step: eq (35)/(34) with J1^+ from a
+one-sided Jacobi SVD, the scalar counterpart of :func:`companion.control.nsb.combine` with
+:func:`~companion.control.nsb.avoidance_velocity` (numpy's ``pinv``: singular values below
+1e-15 of the largest dropped).
+
+The rows' matrix is ill-conditioned when the peers inside d lie nearly in one plane or
+line (a swarm at one altitude); there two SVDs agree only to about 1e-16 cond(J1)^2 |p1|,
+and a rank-deficient J1 is decided by rounding (numpy's cut-off), so above :data:`MAX_COND`
+this gives up and the numpy reference itself decides.
+"""
+
+from __future__ import annotations
+
+import math
+
+try:  # optional: pip install 'quadswarm[fast]'
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+MAX_COND = 1e2  # regular mode (unclipped, |p1| ~ cond): SVDs differ by ~4e-10 here
+
+
+def combine_rows(rows, k, c, p2x, p2y, p2z, cx, cy, cz, work, out):
+    """p_r_dot into out[0:3] for the k sorted rows [r_hat, dist, radius] (k >= 2); False
+    where J1 is too ill-conditioned to agree with numpy's pinv to 1e-9 (out untouched).
+    ``work``: (max(k, 3) + 8, 3) scratch."""
+    tall = k >= 3  # B = J1 (k x 3) or J1^T (3 x k); columns of B orthogonalised by rotations W
+    nr, nc = (k, 3) if tall else (3, k)
+    for i in range(nr):
+        for j in range(nc):
+            work[i, j] = rows[i, j] if tall else rows[j, i]
+    w = work[nr:nr + 3]  # W (nc x nc) in the rows below B
+    for i in range(3):
+        for j in range(3):
+            w[i, j] = 1.0 if i == j else 0.0
+    for _ in range(60):
+        off = 0.0
+        for p in range(nc - 1):
+            for q in range(p + 1, nc):
+                a = b = g = 0.0
+                for i in range(nr):
+                    a += work[i, p] * work[i, p]
+                    b += work[i, q] * work[i, q]
+                    g += work[i, p] * work[i, q]
+                if g == 0.0 or a * b == 0.0:
+                    continue
+                off = max(off, abs(g) / math.sqrt(a * b))
+                zeta = (b - a) / (2.0 * g)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                cs = 1.0 / math.sqrt(1.0 + t * t)
+                sn = cs * t
+                for i in range(nr):
+                    x, y = work[i, p], work[i, q]
+                    work[i, p], work[i, q] = cs * x - sn * y, sn * x + cs * y
+                for i in range(nc):
+                    x, y = w[i, p], w[i, q]
+                    w[i, p], w[i, q] = cs * x - sn * y, sn * x + cs * y
+        if off < 1e-15:
+            break
+    s_max = s_min = 0.0
+    for j in range(nc):
+        s = 0.0
+        for i in range(nr):
+            s += work[i, j] * work[i, j]
+        s = math.sqrt(s)
+        work[nr + 3, j] = s
+        s_max = max(s_max, s)
+        s_min = s if j == 0 else min(s_min, s)
+    if not (s_min > 0.0 and s_max < MAX_COND * s_min):
+        return False
+    lam1, sat, s1, s2 = c[21], c[27] > 0.5, c[25], c[26]
+    p1, null = work[nr + 4], work[nr + 5:nr + 8]  # p1 (3,) and I - J1^+ J1 (3, 3)
+    for m in range(3):
+        p1[m] = 0.0
+        for n in range(3):
+            null[m, n] = 1.0 if m == n else 0.0
+    for j in range(nc):
+        s = work[nr + 3, j]
+        # J1^+ b = sum_j x_j (y_j . b) / s_j and J1^+ J1 = sum_j x_j x_j^T, x in R^3, y in R^k
+        dot = 0.0
+        for i in range(k):
+            yi = work[i, j] / s if tall else w[i, j]
+            dot += yi * (lam1 * (rows[i, 4] - rows[i, 3]))
+        for m in range(3):
+            xm = w[m, j] if tall else work[m, j] / s
+            p1[m] += xm * dot / s
+            for n in range(3):
+                null[m, n] -= xm * (w[n, j] if tall else work[n, j] / s)
+    if sat:
+        lx, ly, lz = _clip(p2x, s2) + cx, _clip(p2y, s2) + cy, _clip(p2z, s2) + cz
+        for m in range(3):
+            p1[m] = _clip(p1[m], s1)
+    else:
+        lx, ly, lz = p2x + cx, p2y + cy, p2z + cz
+    for m in range(3):
+        out[m] = p1[m] + (null[m, 0] * lx + null[m, 1] * ly + null[m, 2] * lz)
+    return True
+
+
+def _clip(x, lim):
+    if x < -lim:
+        return -lim
+    if x > lim:
+        return lim
+    return x
+
+
+if numba is not None:
+    _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+    _clip = _jit(_clip)
+    combine_rows = _jit(combine_rows)
