@@ -19,8 +19,12 @@ simulation:
   duration_s: 25.0
   control_rate_hz: 100
 companion:
-  ready_timeout_s: 120.0
-  align_height_at_start: true   # GPS altitude, and the estimate at rest, are metres off   # PX4 SIH is ready to arm about 40 s after it starts
+  ready_timeout_s: 120.0        # PX4 SIH is ready to arm 20-40 s after it starts
+  align_height_at_start: true   # GPS altitude, and the estimate at rest, are metres off
+  # PX4 reports ready to arm 1-2 s after EKF2 starts fusing GPS, while its horizontal position
+  # is still 1.7-3.5 m off (it converges over a few seconds): wait until PX4's estimate puts
+  # the vehicle at its start (it stands there), or the take-off flies that gap at 20-23 deg tilt.
+  start_tolerance_m: 0.5
 end_action: land
 success:
   goal_tolerance_m: 0.3

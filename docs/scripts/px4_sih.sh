@@ -20,6 +20,11 @@
 #                            SIH default 45.4671160, -73.7578370.
 #   PX4_RUN_ROOT             base dir for working dirs (default ~/.cache/quadswarm/px4-run)
 #   PX4_BUILD_DIR            build dir (default ~/.cache/quadswarm/px4/build/px4_sitl_sih)
+#   PX4_PARAM_OVERRIDES      extra "NAME=VALUE ..." set after the parameters below (experiments)
+#
+# Parameters set on every start (docs/real_autopilots.md says why; a user sets the same
+# on a vehicle): see PARAMS below. They go into a px4-rc.params that PX4's rcS sources
+# after the airframe's defaults (rcS looks it up in PATH, before its own empty one).
 set -euo pipefail
 
 i="${1:-0}"
@@ -51,6 +56,23 @@ to_e7() {
 # px4-rc.simulator does "param set SIH_LOC_LAT0 ${PX4_HOME_LAT}" (and LON) when set
 if [ -n "${SIH_LOC_LAT0:-}" ]; then export PX4_HOME_LAT="$(to_e7 "$SIH_LOC_LAT0")"; fi
 if [ -n "${SIH_LOC_LON0:-}" ]; then export PX4_HOME_LON="$(to_e7 "$SIH_LOC_LON0")"; fi
+PARAMS=(
+    # Height: SIH's barometer is good (1 Pa noise, no drift) and its GPS altitude has 0.5 m of
+    # white noise; with EKF2_HGT_REF GPS (1, the default) EKF2's height wandered by metres
+    # against SIH's truth. Baro as the reference, with its real noise (EKF2_BARO_NOISE 3.5 m
+    # by default, which left the estimate wandering 1 m on the ground even on baro).
+    EKF2_HGT_REF=0
+    EKF2_BARO_NOISE=0.1
+)
+mkdir -p "$WD/rc"
+{
+    echo '#!/bin/sh'
+    for kv in "${PARAMS[@]}" ${PX4_PARAM_OVERRIDES:-}; do
+        [[ "$kv" =~ ^[A-Z0-9_]+=[-+.0-9eE]+$ ]] || { echo "px4_sih.sh: bad parameter '$kv' (NAME=VALUE)" >&2; exit 2; }
+        echo "param set ${kv%%=*} ${kv#*=}"
+    done
+} > "$WD/rc/px4-rc.params" || exit 2
+export PATH="$WD/rc:$PATH"
 cd "$WD"
 export PX4_SYS_AUTOSTART=10040 PX4_SIM_MODEL=sihsim_quadx PX4_SIMULATOR=sihsim
 exec "$BUILD/bin/px4" -d -i "$i" "$BUILD/etc"
