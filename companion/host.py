@@ -64,6 +64,7 @@ class Host:
     def run(self, heartbeat_timeout_s: float) -> None:
         deadline = time.monotonic() + heartbeat_timeout_s
         while self.active():
+            self.serve(0.0)  # what came during a long batch first: silence is the autopilot's, not ours
             for h in self.active():
                 h.comp.link.send_heartbeat_if_due()
                 if not h.connected:
