@@ -13,7 +13,6 @@ import time
 
 import numpy as np
 
-from companion.control import compiled
 from companion.control.nsb import nsb_velocity
 from companion.core.limits import MAX_RATE_RAD_S
 
@@ -23,9 +22,16 @@ _EMPTY1 = np.zeros(0)
 _warm = {"compiled_s": None}
 
 
+def _kernels():
+    """companion.control.compiled, imported only for a core that may take it: it imports numba
+    (about 35 MB; loading the compiled kernel another 35 MB, see the README)."""
+    from companion.control import compiled
+    return compiled
+
+
 def available() -> bool:
-    """Whether numba is installed (the compiled kernel exists)."""
-    return compiled.control_step_compiled is not None
+    """Whether numba is installed (the compiled kernel exists); imports it."""
+    return _kernels().control_step_compiled is not None
 
 
 def _arr(x):
@@ -41,6 +47,8 @@ class CompiledStep:
     the rate model again whenever it is replaced, e.g. by the hover-thrust calibration)."""
 
     def __init__(self, core, python: bool = False):
+        self.k = compiled = _kernels()
+        self.python = python
         self.kernel = compiled.control_step if python else compiled.control_step_compiled
         m, y, gd = core.model, core.yaw, core.guidance
         n = gd.nsb
@@ -61,6 +69,7 @@ class CompiledStep:
         self.work = np.zeros((16, 3))
         self._rm_for = object()
         self.rm = np.zeros(len(compiled.RM))
+        self._out_size, self._done = compiled.OUT_SIZE, compiled.DONE
         if self.vehicle.trajectory is None:
             z = np.zeros(3)
             self._static = np.concatenate([np.asarray(self.vehicle.goal, float), z, z])
@@ -81,7 +90,7 @@ class CompiledStep:
     def _rate_model(self, rate_model):
         if rate_model is self._rm_for:
             return self.rm
-        rm = np.zeros(len(compiled.RM))
+        rm = np.zeros(len(self.k.RM))
         if rate_model is not None:
             gain = np.ones(3) if rate_model.gain is None else rate_model.gain
             rm[:] = [*rate_model.bandwidth, rate_model.max_thrust, *rate_model.inertia, *gain, 1.0,
@@ -101,11 +110,11 @@ class CompiledStep:
         if self.rows.shape[0] < others.shape[0]:
             self.rows = np.zeros((others.shape[0], 5))
             self.work = np.zeros((max(others.shape[0], 3) + 8, 3))
-        out = np.empty(compiled.OUT_SIZE)
+        out = np.empty(self._out_size)
         rm = self._rate_model(rate_model)
         last = _arr(last_wrench)
         if self.kernel(st, des, others, vel, rad, self.mem, last, self.cst, rm, _EMPTY1, False, self.rows,
-                       self.work, out) == compiled.DONE:
+                       self.work, out) == self._done:
             self.compiled_rows += out[20] >= 2
             return out
         # ill-conditioned rows: numpy's supervisor on the same inputs (the filter's state before its step)

@@ -108,7 +108,7 @@ class ControlCore:
         """"compiled" (or "python") where this core steps through the kernel, else "numpy"."""
         if self._compiled is None:
             return "numpy"
-        return "python" if self._compiled.kernel is not compiled_step.compiled.control_step_compiled else "compiled"
+        return "python" if self._compiled.python else "compiled"
 
     @property
     def hover_thrust(self) -> float:
