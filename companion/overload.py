@@ -10,14 +10,17 @@ Three rules, in this order of what is given up first:
 2. Peer work before control: peer states are shared at 1/2, then 1/4 of the
    rate, and the peer intake takes only each peer's newest sample.
 3. Control rate before the setpoint stream: the control step runs on every 2nd,
-   4th, then 8th sample; the samples between answer with the last setpoint
-   again (re-stamped), so the stream keeps the rate of the samples.
+   then 4th sample; the samples between answer with the last setpoint again
+   (re-stamped), so the stream keeps the rate of the samples. Only while the
+   companion's own work fills the period: a loop that is behind because other
+   processes took the time sheds peer work only.
 
 :class:`LoadMeter` measures the loop's busy fraction (wall time spent working
 on messages over the time elapsed; time preempted by another process counts as
 busy). :class:`Governor` climbs one rung of :data:`LADDER` per window while the
-loop is busier than ``UP_LOAD`` or samples were superseded, and comes down one
-rung after ``DOWN_AFTER_S`` below ``DOWN_LOAD`` with none superseded. Every
+loop is busier than ``UP_LOAD`` (any rung) or more than ``LATE_FRACTION`` of the
+window's samples were superseded (peer rungs), and comes down one rung after
+``DOWN_AFTER_S`` below ``DOWN_LOAD`` with none superseded. Every
 change is logged; :meth:`Governor.report` goes into the companion's report and
 so into ``summary.json``. Lockstep runs never degrade (no governor there): the
 autopilot's clock waits for the companion.
@@ -37,10 +40,11 @@ LADDER = (
     ("peer sharing at 1/4 rate", 4, True, 1),
     ("control at 1/2 rate (the last setpoint re-sent between)", 4, True, 2),
     ("control at 1/4 rate", 4, True, 4),
-    ("control at 1/8 rate", 4, True, 8),
 )
+PEER_RUNGS = 2  # the last rung that sheds peer work only
 WINDOW_S = 0.5
 UP_LOAD = 0.85
+LATE_FRACTION = 0.05  # of a window's state samples superseded: the loop is behind
 DOWN_LOAD = 0.3
 DOWN_AFTER_S = 2.0
 
@@ -84,6 +88,7 @@ class Governor:
         self.seconds_at = [0.0] * len(LADDER)
         self._samples = 0
         self._window_superseded = 0
+        self._window_start = 0  # the sample count when the window began
         self._seen_windows = meter.windows
         self._since = self._calm_since = clock()
 
@@ -108,14 +113,19 @@ class Governor:
         self._seen_windows = self.meter.windows
         now, load, late = self.clock(), self.meter.load, self._window_superseded
         self._window_superseded = 0
-        if load > UP_LOAD or late:
+        behind = late > LATE_FRACTION * max(1, self._samples - self._window_start)
+        self._window_start = self._samples
+        if load > UP_LOAD or behind:
             self._calm_since = now
-            if self.level + 1 < len(LADDER):
+            # behind but not busy: the time went to other processes; shedding control would
+            # not give it back, so only peer work goes
+            top = len(LADDER) - 1 if load > UP_LOAD else max(self.level, PEER_RUNGS)
+            if self.level < top:
                 self._set(self.level + 1, now, f"loop busy {load:.0%}, {late} state sample(s) superseded")
-        elif load < DOWN_LOAD and self.level and now - self._calm_since >= DOWN_AFTER_S:
+        elif load < DOWN_LOAD and not late and self.level and now - self._calm_since >= DOWN_AFTER_S:
             self._calm_since = now
             self._set(self.level - 1, now, f"loop busy {load:.0%} for {DOWN_AFTER_S:g} s")
-        elif load >= DOWN_LOAD:
+        elif load >= DOWN_LOAD or late:
             self._calm_since = now
 
     def _set(self, level: int, now: float, why: str) -> None:

@@ -1,7 +1,7 @@
 """companion.overload: the order in which an overloaded companion sheds work, and the
 newest-state rule of a batch of messages (no sockets)."""
 
-from companion.overload import DOWN_AFTER_S, LADDER, WINDOW_S, Governor, LoadMeter
+from companion.overload import DOWN_AFTER_S, LADDER, PEER_RUNGS, WINDOW_S, Governor, LoadMeter
 
 
 class Clock:
@@ -63,6 +63,11 @@ def test_superseded_samples_alone_make_the_governor_climb():
     _window(meter, clock, 0.2)  # no more superseded, load low: stays until the calm spell
     g.on_sample()
     assert g.level == 1
+    for _ in range(5):  # behind, but not busy (other processes took the time): peer work only
+        g.superseded_samples(3)
+        _window(meter, clock, 0.2)
+        g.on_sample()
+    assert g.level == PEER_RUNGS and LADDER[g.level][3] == 1
 
 
 def test_a_batch_answers_only_its_newest_state_sample():
