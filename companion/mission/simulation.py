@@ -77,9 +77,10 @@ class SitlSpec(VehicleSitlSpec):
     # COM_OBL_RC_ACT: 0 Position (no RC: Land), 1 Altitude, 2 Manual, 3 Return, 4 Land,
     # 5 Hold, 6 Terminate, 7 Disarm (PX4's default 0)
     offboard_loss_action: Annotated[int, Field(ge=0, le=7)] = 0
-    # where each vehicle's local frame (EKF origin) lies: ``home`` one shared frame at
-    # the mission's home; ``start`` each vehicle's own start, as a PX4 booted there
-    local_origin: Literal["home", "start"] = "home"
+    # where each vehicle's local frame (EKF origin) lies: ``start`` each vehicle's own
+    # start, as a PX4 booted there (so every run exercises the companions' conversion
+    # to the swarm frame); ``home`` one shared frame at the mission's home
+    local_origin: Literal["home", "start"] = "start"
     gcs_link: bool = True  # a ground-station link per vehicle, as PX4 SITL has
     gcs_port_base: Annotated[int, Field(ge=1024, le=65000)] = 18570
     gcs_remote_port: Annotated[int, Field(ge=1024, le=65535)] = 14550

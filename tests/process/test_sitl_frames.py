@@ -38,7 +38,7 @@ def test_the_simulated_airframe_takes_overrides(sitl_thread):
 
 
 def test_each_vehicle_has_its_own_local_origin_on_the_mavlink_grid(sitl_thread, port_base):
-    server = sitl_thread("paper_reconfiguration.yaml", local_origin="start")
+    server = sitl_thread("paper_reconfiguration.yaml")  # the default: local_origin start
     start = server.mission.vehicles[0].start  # NED in the home plane
     client = Client(port_base)
     try:
@@ -64,8 +64,8 @@ def test_each_vehicle_has_its_own_local_origin_on_the_mavlink_grid(sitl_thread, 
         client.close()
 
 
-def test_the_shared_home_frame_stays_the_default(sitl_thread, port_base):
-    server = sitl_thread("paper_reconfiguration.yaml")
+def test_the_shared_home_frame_on_request(sitl_thread, port_base):
+    server = sitl_thread("paper_reconfiguration.yaml", local_origin="home")
     assert not server.origin_ned.any()
     client = Client(port_base)
     try:
