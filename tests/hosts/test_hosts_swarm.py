@@ -76,9 +76,10 @@ def _ages(s: HostsSwarm) -> dict:
     for vid in s.companions:
         peers = s.report(vid)["peers"]
         assert set(peers["seen"]) == set(s.mission.vehicle_ids) - {vid}, (vid, peers["seen"])
+        assert peers["time_base"] == "UNIX time", (vid, peers["time_base"])  # clocks 10 s apart on B
         out[vid] = (peers["age_p50_s"], peers["age_p99_s"], peers["age_max_s"])
-    print("peer-state age p50 / p99 / max (ms):",
-          {v: " / ".join(f"{x * 1e3:.1f}" for x in a) for v, a in out.items()})
+        print(f"{vid}: peer-state age p50 / p99 / max {' / '.join(f'{x * 1e3:.1f}' for x in out[vid])} ms; "
+              f"own clock drift fitted {peers['clock']['drift_ppm']:+.0f} ppm")
     return out
 
 
