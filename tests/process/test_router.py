@@ -181,3 +181,25 @@ def test_clients_reach_a_tls_router_only_with_its_ca(routers, tmp_path):
     finally:
         for c in made:
             c.close()
+
+
+def test_a_client_listing_two_meshed_routers_moves_to_the_second_when_the_first_dies(routers):
+    a, b = free_port_base(), free_port_base()
+    first = routers(a)
+    routers(b, "--connect", f"tcp/127.0.0.1:{a}")
+    made = []
+    try:
+        for vid, ports in (("Q1", (a, b)), ("Q2", (b,))):
+            made.append(ZenohPeers("failover", vid, ZenohSettings(
+                mode="client", connect=[f"tcp/127.0.0.1:{p}" for p in ports]), PeerTable(vid)))
+        q1, q2 = made
+        wait_for(lambda: _hears(q1, q2, "Q1"), 10, "Q2 to hear Q1")
+        on_first = [str(z) for z in q1.session.info.routers_zid()]
+        first.proc.kill()
+        first.proc.communicate()
+        _hears(q1, q2, "Q1")  # whatever came before
+        wait_for(lambda: _hears(q1, q2, "Q1"), 5, "Q2 to hear Q1 through the second router")
+        assert [str(z) for z in q1.session.info.routers_zid()] != on_first
+    finally:
+        for c in made:
+            c.close()
