@@ -9,6 +9,8 @@ between two kernel calls; everything else is compiled.
 
 from __future__ import annotations
 
+import logging
+import threading
 import time
 
 import numpy as np
@@ -19,7 +21,9 @@ from companion.core.limits import MAX_RATE_RAD_S
 BACKENDS = ("auto", "numpy", "compiled", "python")
 _EMPTY3 = np.zeros((0, 3))
 _EMPTY1 = np.zeros(0)
-_warm = {"compiled_s": None}
+_warm = {"thread": None, "started": 0.0, "seconds": None, "error": None}  # one warm-up per process
+_lock = threading.Lock()
+log = logging.getLogger(__name__)
 
 
 def _kernels():
@@ -67,7 +71,7 @@ class CompiledStep:
         self.numpy_rows = 0  # ... and by numpy (ill-conditioned rows)
         self.rows = np.zeros((8, 5))
         self.work = np.zeros((16, 3))
-        self._rm_for = object()
+        self._rm_for = object()  # the rate model self.rm was packed from
         self.rm = np.zeros(len(compiled.RM))
         self._out_size, self._done = compiled.OUT_SIZE, compiled.DONE
         if self.vehicle.trajectory is None:
@@ -129,17 +133,42 @@ class CompiledStep:
         return out
 
 
-def warm_up(core) -> float:
-    """Compile the kernel, or load it from numba's cache, now (before arming): seconds the
-    first time, then a fraction of one. Returns the seconds the first call took in this process."""
-    if _warm["compiled_s"] is not None or not available():
-        return _warm["compiled_s"] or 0.0
+def start_warm_up(core) -> None:
+    """Compile the kernel (or load it from numba's cache) in a background thread, once per
+    process, from the core's construction: the companion answers its autopilot meanwhile (a
+    first compilation takes seconds: 16 companions at once would miss the runner's connect
+    deadline), and the ready phase covers it. The first step waits for it (:func:`wait_ready`)."""
+    with _lock:
+        if _warm["thread"] is not None:
+            return
+        probe = CompiledStep(core)
+        _warm["started"] = time.perf_counter()
+        _warm["thread"] = threading.Thread(target=_warm_run, args=(probe, core.rate_model), name="control-step-jit",
+                                           daemon=True)
+        _warm["thread"].start()
+
+
+def _warm_run(probe, rate_model) -> None:
     from companion.core.step import Surroundings
     from companion.state import VehicleState
-    probe = CompiledStep(core)
     s = VehicleState(0.0, np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
+    try:
+        probe.step(s, Surroundings(np.zeros((1, 3)) + 1e3, np.zeros((1, 3)), np.ones(1)), 0.0, np.zeros(4),
+                   rate_model)
+        _warm["seconds"] = time.perf_counter() - _warm["started"]
+        log.info("%s", describe())
+    except Exception as e:  # noqa: BLE001 - any failure to compile: the numpy path flies
+        _warm["error"] = f"{type(e).__name__}: {e}"
+
+
+def describe() -> str:
+    """The log line that says the compiled step is in use, and when it was ready."""
+    return (f"control step: compiled (numba; ready {_warm['seconds'] * 1e3:.0f} ms after start-up, "
+            "compiled in the background)")
+
+
+def wait_ready() -> tuple[float, str | None]:
+    """Wait for the background warm-up: (seconds waited, error or None)."""
     t0 = time.perf_counter()
-    probe.step(s, Surroundings(np.zeros((1, 3)) + 1e3, np.zeros((1, 3)), np.ones(1)), 0.0,
-               np.zeros(4), core.rate_model)
-    _warm["compiled_s"] = time.perf_counter() - t0
-    return _warm["compiled_s"]
+    _warm["thread"].join()
+    return time.perf_counter() - t0, _warm["error"]

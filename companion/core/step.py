@@ -82,10 +82,11 @@ class ControlCore:
         self.dt = 1.0 / flight.control_rate_hz
         self.horizon = 0.5 * self.dt + flight.controller.latency_s
         self.last_wrench = hover_wrench(self.model.mass) if initial_wrench is None else initial_wrench
+        self._ready = False  # the compiled kernel's background warm-up was waited for
         self._compiled = self._select(backend, len(self.guidance.vehicles) == 1 and np.ndim(self.last_wrench) == 1)
 
     def _select(self, backend: str, single: bool):
-        """The compiled step for one vehicle where asked and possible (warmed up now), else None."""
+        """The compiled step for one vehicle where asked and possible (warming up in the background), else None."""
         if backend not in compiled_step.BACKENDS:
             raise ValueError(f"backend must be one of {compiled_step.BACKENDS}, not {backend!r}")
         if backend == "compiled" and not compiled_step.available():
@@ -98,9 +99,7 @@ class ControlCore:
             return None
         if backend == "python":
             return compiled_step.CompiledStep(self, python=True)
-        first = compiled_step.warm_up(self)
-        log.info("control step: compiled (numba; first call %.0f ms, at start-up)", first * 1e3,
-                 extra={"once": "control step"})
+        compiled_step.start_warm_up(self)
         return compiled_step.CompiledStep(self)
 
     @property
@@ -165,6 +164,15 @@ class ControlCore:
 
     def _step_compiled(self, state: VehicleState, peers: Surroundings, t: float) -> Step:
         """:meth:`step` for one vehicle through the kernel (equal to the numpy path to 1e-9)."""
+        if not self._compiled.python and not self._ready:
+            waited, error = compiled_step.wait_ready()
+            self._ready = True
+            if waited > 1e-3:
+                log.info("control step: the first step waited %.0f ms for the compiled kernel", waited * 1e3)
+            if error is not None:  # before any compiled step: the numpy path from the start
+                log.warning("control step: the numpy path (the compiled kernel failed: %s)", error)
+                self._compiled = None
+                return self.step(state, peers, t)
         o = self._compiled.step(state, peers, t, self.last_wrench, self.rate_model)
         self.last_wrench = o[0:4]
         r = o[4:13].reshape(3, 1, 3)

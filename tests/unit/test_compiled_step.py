@@ -169,8 +169,8 @@ _MISSIONS = {name: _mission(*NSB_CASES[name][:2]) for name in ("saturated+circul
        spread=st.sampled_from([0.0, 1e-6, 0.01, 0.1, 0.5, 1.0]), level=st.booleans(),
        scale=st.sampled_from([0.1, 1.0, 20.0]), non_finite=st.booleans())
 def test_property_any_state_and_peers_match_numpy(case, seed, m, spread, level, scale, non_finite):
-    """Peers anywhere (coincident, collinear, at the vehicle's altitude, on it, non-finite), any
-    state: the kernel and numpy agree, the ill-conditioned rows it hands to numpy included.
+    """Peers anywhere (coincident, collinear, at the vehicle's altitude, on it, non-finite
+    positions, unknown velocities), any state: the kernel and numpy agree, the ill-conditioned rows it hands to numpy included.
 
     Each step starts both from numpy's filter state: collinear or coplanar rows make J1 rank
     deficient, where numpy's pinv is decided by rounding (its cut-off), so that a 1e-16
@@ -192,7 +192,7 @@ def test_property_any_state_and_peers_match_numpy(case, seed, m, spread, level, 
         vel = scale * rng.normal(size=(m, 3))
         if non_finite and m:
             pos[0] = [np.nan, 0.0, np.inf][k]
-            vel[-1] = np.inf
+            vel[-1] = np.nan  # unknown: at rest (an infinite one overflows, where numpy's einsum order decides)
         peers = Surroundings(pos, vel, d + rng.uniform(0, d, m) * (rng.random(m) < 0.5))
         _assert_same(ref.step(s, peers, 0.01 * k), core.step(s, peers, 0.01 * k), ref, core)
 
@@ -245,12 +245,19 @@ def test_closed_loop_through_the_inner_loop_matches_numpy(heights, backend):
 def test_the_companion_core_takes_the_compiled_step_and_says_so(caplog):
     mission = _mission("paper_static_obstacle")
     rm = PROFILES["px4"].rate_loop_model(mission.airframe)
-    with caplog.at_level(logging.INFO, logger="companion.core.step"):
+    with caplog.at_level(logging.INFO, logger="companion"):
         core = ControlCore(mission, mission.vehicles[:1], rm)
-    expected = "compiled" if compiled_step.available() else "numpy"
-    assert core.backend == expected
-    assert [r.getMessage().split(" (")[0] for r in caplog.records] == [
-        f"control step: {'compiled' if expected == 'compiled' else 'the numpy path'}"]
+        s = VehicleState(0.0, np.array(mission.vehicles[0].start) - [0, 0, 2.0], np.array([1.0, 0, 0, 0]),
+                         np.zeros(3), np.zeros(3))
+        core.step(s, Surroundings(mission.obstacles), 0.0)  # waits for the background warm-up
+    if compiled_step.available():
+        assert core.backend == "compiled"
+        warm = compiled_step._warm
+        assert not warm["thread"].is_alive() and warm["error"] is None and warm["seconds"] > 0
+        assert compiled_step.describe().startswith("control step: compiled (numba; ready ")
+    else:  # pragma: no cover - where numba is absent
+        assert core.backend == "numpy"
+        assert any(r.getMessage().startswith("control step: the numpy path") for r in caplog.records)
     batch = _mission("swarm16_crossing")
     assert ControlCore(batch, batch.vehicles).backend == "numpy"  # the in-process runner's batch
     one = _mission("paper_circle")
