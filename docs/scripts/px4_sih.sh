@@ -63,6 +63,13 @@ PARAMS=(
     # by default, which left the estimate wandering 1 m on the ground even on baro).
     EKF2_HGT_REF=0
     EKF2_BARO_NOISE=0.1
+    # SIH's accelerometer has white noise only (0.5/1.7/1.4 m/s^2), no bias: EKF2's
+    # accelerometer-bias states wandered to 0.2-0.4 m/s^2 and took the tilt estimate 1.5-3.5 deg
+    # off the truth (0.3-0.66 m/s^2 of unmodelled horizontal acceleration for the companion).
+    # Gyro bias and gravity fusion stay on. (On a real vehicle: calibrate, keep bit 1.)
+    EKF2_IMU_CTRL=5
+    # SIH's GPS has no delay (it samples the truth); PX4's default assumes 110 ms.
+    EKF2_GPS_DELAY=0
 )
 mkdir -p "$WD/rc"
 {

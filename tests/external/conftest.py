@@ -25,7 +25,7 @@ def px4_sih(request, tmp_path):
     path = request.config.getoption("--px4-sih")
     if not path:
         pytest.skip("no PX4 SIH given (--px4-sih PATH)")
-    sitl = _launch(Path(path).expanduser(), request.config.getoption("--sitl-instance"), tmp_path, "px4")
+    sitl = _launch(Path(path).expanduser().resolve(), request.config.getoption("--sitl-instance"), tmp_path, "px4")
     yield sitl
     sitl.stop()
 
@@ -35,7 +35,7 @@ def arducopter_sitl(request, tmp_path):
     path = request.config.getoption("--arducopter-sitl")
     if not path:
         pytest.skip("no ArduCopter SITL given (--arducopter-sitl PATH)")
-    sitl = _launch(Path(path).expanduser(), request.config.getoption("--sitl-instance"), tmp_path, "ardupilot")
+    sitl = _launch(Path(path).expanduser().resolve(), request.config.getoption("--sitl-instance"), tmp_path, "ardupilot")
     time.sleep(2.0)  # its TCP port opens once it has started
     yield sitl
     sitl.stop()
