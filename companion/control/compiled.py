@@ -42,6 +42,19 @@ DONE, NEEDS_ROWS = 0, 1
 DBL_MAX = 1.7976931348623157e308
 
 
+def circle_reference(tr, t, des):
+    """mission.Vehicle.reference of a circle (eqs 27-29) into des; tr = [centre 0-2, radius 3,
+    angular rate 4, phase 5, plane 6-14 (row-major)]."""
+    w, r = tr[4], tr[3]
+    wt = w * t + tr[5]
+    cos, sin = math.cos(wt), math.sin(wt)
+    for i in range(3):
+        a, b = tr[6 + 3 * i], tr[7 + 3 * i]
+        des[i] = tr[i] + ((r * a) * cos + (r * b) * sin)
+        des[3 + i] = (r * w * a) * -sin + (r * w * b) * cos
+        des[6 + i] = (-r * w * w * a) * cos + (-r * w * w * b) * sin
+
+
 def _nan_to_num(x):
     if x != x:
         return 0.0
@@ -208,5 +221,6 @@ if numba is not None:
     _clip = _jit(_clip)
     _nsb = _jit(_nsb)
     control_step_compiled = _jit(control_step)
+    circle_reference_compiled = _jit(circle_reference)
 else:
-    control_step_compiled = None
+    control_step_compiled = circle_reference_compiled = None

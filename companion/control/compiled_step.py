@@ -74,11 +74,15 @@ class CompiledStep:
         self._rm_for = object()  # the rate model self.rm was packed from
         self.rm = np.zeros(len(compiled.RM))
         self._out_size, self._done = compiled.OUT_SIZE, compiled.DONE
-        if self.vehicle.trajectory is None:
+        traj = self.vehicle.trajectory
+        self._static = self._circle = None
+        if traj is None:
             z = np.zeros(3)
             self._static = np.concatenate([np.asarray(self.vehicle.goal, float), z, z])
-        else:
-            self._static = None
+        elif traj.type == "circle":
+            self._circle = np.array([*traj.center, traj.radius_m, traj.angular_rate_rad_s, traj.phase_rad,
+                                     *np.asarray(self.vehicle.plane, float).ravel()], float)
+            self._circle_fn = compiled.circle_reference if python else compiled.circle_reference_compiled
 
     def restart(self) -> None:
         """The reference filter starts again where the vehicle is, at the next step."""
@@ -107,7 +111,13 @@ class CompiledStep:
         st = np.concatenate((state.position, state.attitude, state.velocity_body, state.rates))
         if st.dtype != np.float64:
             st = st.astype(float)
-        des = self._static if self._static is not None else np.concatenate(self.vehicle.reference(t))
+        if self._static is not None:
+            des = self._static
+        elif self._circle is not None:
+            des = np.empty(9)
+            self._circle_fn(self._circle, float(t), des)
+        else:
+            des = np.concatenate(self.vehicle.reference(t))
         others = _arr(peers.positions)
         vel = _EMPTY3 if peers.velocities is None else _arr(peers.velocities)
         rad = _EMPTY1 if peers.radius is None else _arr(peers.radius)

@@ -26,8 +26,8 @@ BACKENDS = ["python"] + (["compiled"] if compiled_step.available() else [])
 TOL = 1e-9
 
 
-def _mission(base: str, nsb=None, controller=None, n: int | None = None, drop_nsb: bool = False):
-    data = yaml.safe_load((MISSIONS / f"{base}.yaml").read_text())
+def _mission(base: str, nsb=None, controller=None, n: int | None = None, drop_nsb: bool = False, **top):
+    data = yaml.safe_load((MISSIONS / f"{base}.yaml").read_text()) | top
     if drop_nsb:
         data.pop("nsb", None)
     if nsb:
@@ -50,6 +50,7 @@ NSB_CASES = {  # the NSB modes and options the missions use, and the edges of th
         "paper_static_obstacle", {"reference_accel_max_m_s2": 0.3, "reference_filter_tau_s": 0.004},
         {"latency_s": 0.03, "swing_damping_per_s": 0.0}),
     "no NSB, circle": ("paper_circle", None, None),
+    "circle in an ENU file, NSB": ("paper_circle", {"mode": "saturated", "d_m": 3.0}, {"frame": "enu"}),
 }
 YAWS = [{"heading_deg": 0.0}, {"heading_deg": 179.9, "kp_per_s2": 6.0, "kd_per_s": 0.0},
         {"heading_deg": -135.0, "kp_per_s2": 0.0, "kd_per_s": 3.0}]
@@ -137,7 +138,11 @@ def _open_loop(mission, rate_model, backend, rng, steps=60, restart_at=40):
 @pytest.mark.parametrize("case", NSB_CASES)
 def test_every_nsb_mode_matches_numpy(case, backend):
     base, nsb, controller = NSB_CASES[case]
-    mission = _mission(base, nsb, controller, drop_nsb=base == "paper_circle")
+    controller = dict(controller or {})
+    top = {"frame": controller.pop("frame")} if "frame" in controller else {}
+    mission = _mission(base, nsb, controller, **top)
+    if top:
+        assert not np.array_equal(mission.vehicles[0].plane, np.eye(3))
     rows, kernel = _open_loop(mission, PROFILES["px4"].rate_loop_model(mission.airframe), backend,
                               np.random.default_rng(len(case)))
     if mission.flight.nsb is not None:  # none, one and several active rows were met
