@@ -119,6 +119,10 @@ class Host:
         """Run ``fn`` as companion ``h`` (its log, the batch stack); a link error ends it."""
         prev = CURRENT[0]
         CURRENT[0] = h.vid
+        outermost = not self.stack and self.meter is None  # lockstep: answers go out together
+        if outermost:
+            for other in self.hosted:
+                other.comp.link.cork()
         self.stack.append(h)
         self.blocked.add(h.vid)
         try:
@@ -129,6 +133,9 @@ class Host:
             self.stack.pop()
             self.blocked.discard(h.vid)
             CURRENT[0] = prev
+            if outermost:
+                for other in self.hosted:
+                    other.comp.link.uncork()
 
     def _fail(self, h: Hosted, text: str, code: int) -> None:
         log.error("%s", text)

@@ -25,6 +25,7 @@ own state samples and publish, so the wait ends without a thread per companion.
 
 from __future__ import annotations
 
+import logging
 import os
 import threading
 import time
@@ -32,7 +33,11 @@ from collections import deque
 
 from companion.peers.clock import AUTOPILOT
 from companion.peers.codec import READY, encode
+from companion.logs import LimitFilter
 from companion.peers.zenoh_link import _config, apply_sample
+
+log = logging.getLogger(__name__)
+log.addFilter(LimitFilter())
 
 
 class HostBus:
@@ -169,9 +174,13 @@ class HostedPeers:
             if remaining <= 0:
                 return False
             # a co-hosted peer inside its own batch (an outer wait) publishes only once that returns:
-            # never in lockstep (the SITL waits for every answer), but once the clock free-runs
-            if self.bus.blocked & set(self.table.missing_states(time_us, self.table.alive)):
-                return False
+            # never while the SITL is in lockstep (it waits for every answer), but once its clock
+            # free-runs (the end action): that peer is a step behind, as a remote one would be
+            blocked = self.bus.blocked & set(self.table.missing_states(time_us, self.table.alive))
+            if blocked:
+                log.info("lockstep: %s a step behind inside this process's batch (the clock free-runs): "
+                         "not waiting", sorted(blocked), extra={"once": "host free-runs"})
+                return True
             self.bus.serve(min(remaining, 0.05))
 
     def close(self) -> None:

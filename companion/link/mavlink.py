@@ -46,6 +46,9 @@ class MavlinkLink:
             raise LinkError(f"cannot open MAVLink connection {connection!r}: {exc}") from None
         self.conn.mav.robust_parsing = True
         self._pin_udp_peer()
+        self._corked = None  # frames held by cork() until uncork()
+        self._write = self.conn.write
+        self.conn.write = self._write_or_hold
         self.stats = LinkStats()
         self.target_system = 0
         self.target_component = 0
@@ -83,6 +86,23 @@ class MavlinkLink:
             conn.post_message(msg)
             return msg
         conn.recv_msg = recv_msg
+
+    def _write_or_hold(self, buf):
+        if self._corked is not None:
+            self._corked.append(bytes(buf))
+            return len(buf)
+        return self._write(buf)
+
+    def cork(self) -> None:
+        """Hold every frame sent until :meth:`uncork` (a host's lockstep round: the SITL,
+        which waits for every answer anyway, wakes once for them all)."""
+        if self._corked is None:
+            self._corked = []
+
+    def uncork(self) -> None:
+        held, self._corked = self._corked, None
+        for buf in held or ():
+            self._write(buf)
 
     def close(self) -> None:
         try:

@@ -170,10 +170,13 @@ def _print_summary(s: dict, out: Path) -> None:
     w = sys.stderr
     print(f"{s['mission']}: {'PASSED' if s['passed'] else 'FAILED'}  sim {s['sim_time_s']:.1f} s in "
           f"{s['wall_time_s']:.2f} s wall ({s['real_time_factor']:.1f}x real time)", file=w)
+    def f(x, fmt):  # a figure that may be missing (e.g. no thrust in flight: it never left the ground)
+        return "-" if x is None else format(x, fmt)
     for vid, v in s["vehicles"].items():
         ttg = "-" if v["time_to_goal_s"] is None else f"{v['time_to_goal_s']:.1f} s"
-        print(f"  {vid}: final error {v['final_error_m']:.3f} m, goal at {ttg}, max tilt "
-              f"{v['max_tilt_deg']:.1f} deg, thrust {v['min_thrust_n']:.2f}..{v['max_thrust_n']:.2f} N", file=w)
+        print(f"  {vid}: final error {f(v['final_error_m'], '.3f')} m, goal at {ttg}, max tilt "
+              f"{f(v['max_tilt_deg'], '.1f')} deg, thrust {f(v['min_thrust_n'], '.2f')}.."
+              f"{f(v['max_thrust_n'], '.2f')} N", file=w)
     if s["pairs"]:
         ranked = sorted(s["pairs"].items(), key=lambda kv: kv[1]["min_distance_m"])
         for name, p in ranked[:2]:
