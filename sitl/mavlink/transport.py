@@ -95,6 +95,8 @@ class Transport:
         self.on_sent = None  # callback(ep, stamp) per state sample sent (the lockstep gate)
         self.on_frame = None  # callback(ep, frame) per frame in or out (the tlog)
         self.endpoints: list[Endpoint] = []
+        self.gcs_endpoints: list[Endpoint] = []
+        self._held: list = []  # (wall time due, endpoint, frames): bundles sent at their phase
         try:
             for i, vid in enumerate(vehicle_ids):
                 sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -116,8 +118,6 @@ class Transport:
             for ep in self.endpoints:
                 enable_signing(ep.mav, signing_key, link_id=ep.index)
         self._by_sock = {ep.sock: ep for ep in self.endpoints}
-        self.gcs_endpoints: list[Endpoint] = []
-        self._held: list = []  # (wall time due, endpoint, frames): bundles sent at their phase
 
     def add_gcs(self, endpoints: list[Endpoint]) -> None:
         """Ground-station links beside the vehicles' own (:mod:`sitl.mavlink.gcs`)."""
