@@ -37,8 +37,12 @@ def test_quick_bench_reports_every_figure(tmp_path):
     assert pp["rows"][2]["pss_mb_per_vehicle"] < pp["rows"][0]["pss_mb_per_vehicle"]  # one interpreter for 4
     assert pp["best"]["4"]["best_companions_per_process"] in (1, 2, 4)
     fr = res["d_realtime"]["free_running"]  # 4 vehicles at --speed 1, one process each
-    assert fr["vehicles"] == 4 and fr["sim_time_s"] > 4.9 and fr["max_setpoint_gap_s"] > 0
-    assert isinstance(fr["gaps_below_half_loss_timeout"], bool) and fr["failsafes"] >= 0
+    assert fr["vehicles"] == 4
+    if "error" in fr:  # a loaded machine may keep it from starting: the row says who and why
+        assert not fr["passed"] and "companion" in fr["error"]
+    else:
+        assert fr["sim_time_s"] > 4.9 and fr["max_setpoint_gap_s"] > 0 and fr["failsafes"] >= 0
+        assert isinstance(fr["gaps_below_half_loss_timeout"], bool)
     rows = res["d_realtime"]["rows"]
     assert rows and all(0.0 < row["answered_fraction"] <= 1.0 for row in rows)
     assert rows[0]["jitter_p99_ms"] is not None

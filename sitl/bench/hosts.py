@@ -72,7 +72,11 @@ def bench_free_running(quick: bool, tmp: Path) -> dict:
     if quick:
         spec["success"] = {"goal_tolerance_m": None}
     spec["name"] = f"{spec['name']}_speed1"
-    mission, result, server, _ = _run_stack(spec, tmp, lockstep=False, per_process=1, speed=1.0)
+    from sitl.runner.mavlink_run import RunError
+    try:
+        mission, result, server, _ = _run_stack(spec, tmp, lockstep=False, per_process=1, speed=1.0)
+    except RunError as exc:  # e.g. a companion refused on the ground: the row says so
+        return {"mission": name, "vehicles": len(spec["vehicles"]), "passed": False, "error": str(exc)}
     summary = summarize(mission, result.series, "mavlink", result.wall_time_s, result.interrupted,
                         {"end_action": getattr(result, "end_action", None)}, result.stopped_by)
     loss = mission.spec.sitl.offboard_loss_timeout_s

@@ -58,7 +58,9 @@ def table(result: dict):
                       "p99 <= 2 ms")
         t.add_row("(d) largest count holding 100 Hz", str(d["largest_count_holding_100hz"]), ">= 32")
         fr = d.get("free_running")
-        if fr:
+        if fr and "error" in fr:
+            t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process", fr["error"][:60], "passes")
+        elif fr:
             t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process: passed, failsafes, "
                       f"max setpoint gap", f"{fr['passed']}, {fr['failsafes']}, {f(fr['max_setpoint_gap_s'], '{:.3f}')} s",
                       f"True, 0, < {fr['half_loss_timeout_s']:g} s")
