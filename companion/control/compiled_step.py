@@ -9,6 +9,7 @@ between two kernel calls; everything else is compiled.
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -166,6 +167,9 @@ def _warm_run(probe, rate_model) -> None:
         probe.step(s, Surroundings(np.zeros((1, 3)) + 1e3, np.zeros((1, 3)), np.ones(1)), 0.0, np.zeros(4),
                    rate_model)
         _warm["seconds"] = time.perf_counter() - _warm["started"]
+        # numba's objects (~80 000) would stay in the collector's generations: a full collection
+        # 13 -> 47 ms (a control step's jitter), the interpreter's exit 0.2 -> 1.3 s. Out of them:
+        gc.freeze()
         log.info("%s", describe())
     except Exception as e:  # noqa: BLE001 - any failure to compile: the numpy path flies
         _warm["error"] = f"{type(e).__name__}: {e}"

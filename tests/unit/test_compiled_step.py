@@ -3,6 +3,7 @@ companion.core.step computes, to 1e-9, for one vehicle: every NSB mode and optio
 option and rate-loop model, random states and peers, and closed loops through the SITL's
 inner loop; the companion's core takes it where numba is installed."""
 
+import gc
 import logging
 
 import numpy as np
@@ -259,6 +260,7 @@ def test_the_companion_core_takes_the_compiled_step_and_says_so(caplog):
         assert core.backend == "compiled"
         warm = compiled_step._warm
         assert not warm["thread"].is_alive() and warm["error"] is None and warm["seconds"] > 0
+        assert gc.get_freeze_count() > 50_000  # numba's objects out of the collector's generations
         assert compiled_step.describe().startswith("control step: compiled (numba; ready ")
     else:  # pragma: no cover - where numba is absent
         assert core.backend == "numpy"
