@@ -35,8 +35,6 @@ simulation:
   physics_rate_hz: 500
   control_rate_hz: 100
   log_rate_hz: 50
-zenoh:
-  share_rate_hz: 25.0    # a radio's budget between hosts; peers are carried along their velocity between
 sitl:
   vehicles:
     Q3: {clock_offset_s: 10.0, clock_drift_ppm: 100.0}
