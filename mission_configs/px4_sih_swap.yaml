@@ -43,6 +43,8 @@ simulation:
 companion:
   ready_timeout_s: 150.0
   align_height_at_start: true   # GPS altitude, and the estimate at rest, are metres off
+  start_tolerance_m: 0.5        # wait until PX4's estimate has converged (px4_sih_goal.yaml says why)
+  peer_wait_s: 60.0             # the start barrier: instance 1 boots 10 s after instance 0
 end_action: land
 success:
   goal_tolerance_m: 0.3
