@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 import subprocess
 import sys
@@ -159,6 +160,19 @@ class HostsSwarm:
         wait_for(lambda: all(c.proc.poll() is not None for c in self.companions.values()), timeout_s,
                  "every companion to finish its mission and exit")
         return {vid: c.proc.returncode for vid, c in self.companions.items()}
+
+    def cpu_seconds(self) -> dict:
+        """CPU seconds (user + system) each process of the swarm has used so far."""
+        procs = {**{f"companion {v}": c.proc for v, c in self.companions.items()},
+                 **{f"sitl {h}": p for h, p in self.sitls.items()}, "router": self.router_proc}
+        out = {}
+        for name, p in procs.items():
+            try:
+                fields = open(f"/proc/{p.pid}/stat").read().rsplit(")", 1)[1].split()
+            except (OSError, AttributeError):
+                continue  # exited (and reaped), or never started
+            out[name] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+        return out
 
     def close(self) -> None:
         for c in self.companions.values():

@@ -54,6 +54,17 @@ def _engaged(s: HostsSwarm) -> float:
     return max(s.watch.find(v, r"engaged$")[0] for v in s.companions)
 
 
+def _wait_flown(s: HostsSwarm) -> dict:
+    """The companions' exit codes once all have exited; prints the CPU the SITLs and router
+    used (the companions' is gone with them: measured just before they end)."""
+    wait_for(lambda: any(c.proc.poll() is not None for c in s.companions.values()) or
+             s.watch.find(next(iter(s.companions)), "mission time up"), FLIGHT_S, "the mission's end")
+    cpu = s.cpu_seconds()
+    codes = s.wait_companions(FLIGHT_S)
+    print("CPU seconds used by the swarm's processes:", {k: round(v, 1) for k, v in cpu.items()})
+    return codes
+
+
 def _check_flight(s: HostsSwarm, codes: dict) -> dict:
     """All reached their goals (their own verdict, and the simulator's truth at the end);
     every pair at least 0.85 d after it first stood d apart. The pair minima."""
@@ -88,8 +99,7 @@ def test_a_swarm_across_hosts_flies_through_a_router(swarm):
     s.start_router()
     s.start_vehicles()
     _engaged(s)
-    codes = s.wait_companions(FLIGHT_S)
-    _check_flight(s, codes)
+    _check_flight(s, _wait_flown(s))
     for vid, (p50, p99, _) in _ages(s).items():
         # two hops of a veth and a router: milliseconds, never from the future
         assert 0.0 <= p50 <= 0.05 and p99 < 0.25, (vid, p50, p99)
@@ -105,8 +115,7 @@ def test_the_router_killed_for_two_seconds_mid_flight(swarm):
     killed = s.kill_router()
     wait_for(lambda: time.time() >= killed + 2.0, 5, "2 s without the router")
     back = s.start_router()
-    codes = s.wait_companions(FLIGHT_S)
-    _check_flight(s, codes)
+    _check_flight(s, _wait_flown(s))
     d = s.mission.spec.nsb.d_m
     t, p = s.truth()
     during = pair_minima(t, p, d, window=(killed, back + 2.0))
