@@ -8,7 +8,9 @@ Three rules, in this order of what is given up first:
    ones it replaced are counted as ``superseded``. So a companion that fell
    behind never works through a queue of old states.
 2. Peer work before control: peer states are shared at 1/2, then 1/4 of the
-   rate, and the peer intake takes only each peer's newest sample.
+   rate (a longer share period, by autopilot time: the first sample of each
+   period shares, whatever the stream's rate), and the peer intake takes only
+   each peer's newest sample.
 3. Control rate before the setpoint stream: the control step runs on every 2nd,
    then 4th sample; the samples between answer with the last setpoint again
    (re-stamped), so the stream keeps the rate of the samples. Only while the
@@ -134,12 +136,6 @@ class Governor:
         self.level, self.changes = level, self.changes + 1
         self.max_level = max(self.max_level, level)
         log.warning("overload: level %d, shedding %s (%s)", level, LADDER[level][0], why)
-
-    def share_due(self) -> bool:
-        if self._samples % self.share_every == 0:
-            return True
-        self.shares_skipped += 1
-        return False
 
     def control_due(self) -> bool:
         """Whether this sample runs the control step (else the last setpoint goes again)."""

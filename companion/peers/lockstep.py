@@ -51,6 +51,7 @@ class PeerExchange:
         self.clock = self.table.clock
         self.time_base = None  # the base of own stamps, once the first is published
         self.governor = None  # companion.overload.Governor in real time: sheds peer work first
+        self._last_share_t = -1e9  # autopilot time of the last share (real time)
 
     def on_system_time(self, time_unix_usec: int, time_boot_ms: int) -> None:
         """The autopilot's SYSTEM_TIME: learn UNIX minus autopilot time."""
@@ -81,10 +82,16 @@ class PeerExchange:
         take in the peers' states."""
         table = self.table
         time_us = int(round(s.time_s * 1e6))
-        share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
-        if share and self.governor is not None:
-            share = self.governor.share_due()
+        g = self.governor
+        if g is None:  # no governor (lockstep): by the clock's periods, peers share at the same steps
+            share = shares_state_at(s.time_s, self.control_rate, self.share_rate)
+        else:  # real time: once a share period (longer when overloaded) has passed since the last,
+            # whatever the stream's rate (a period boundary between two slow samples is not missed)
+            base, since = 1.0 / (self.share_rate or self.control_rate), s.time_s - self._last_share_t
+            share = since >= g.share_every * base - 0.5 / self.control_rate
+            g.shares_skipped += not share and since >= base - 0.5 / self.control_rate
         if share:
+            self._last_share_t = s.time_s
             R = quat_to_rotation(s.attitude)
             self.source.publish(time_us, displaced_point(self.delta, s.position, R),
                                 displaced_point_velocity(self.delta, R, s.velocity_body, s.rates),
