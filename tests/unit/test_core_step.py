@@ -40,7 +40,9 @@ def test_a_batch_equals_each_vehicle_alone(rng):
 
 def test_the_step_is_the_compensated_controller_on_the_reference(rng):
     mission = load_mission(MISSIONS / "paper_circle.yaml")
-    core = ControlCore(mission, mission.vehicles, PROFILES["px4"].rate_loop_model(mission.airframe))
+    # the numpy composition, exactly (the compiled step equals it to 1e-9: test_compiled_step.py)
+    core = ControlCore(mission, mission.vehicles, PROFILES["px4"].rate_loop_model(mission.airframe),
+                       backend="numpy")
     s = _states(mission, rng, 1)
     one = VehicleState(0.3, s.position[0], s.attitude[0], s.velocity_body[0], s.rates[0])
     held = core.last_wrench
