@@ -19,6 +19,7 @@ from companion.core.checks import ClimbCheck, VehicleVerdict
 from companion.core.events import OutputNotFinite, RateClipped
 from companion.core.limits import MAX_RATE_RAD_S
 from companion.core.phases import Phase, PhaseConfig, PhaseMachine
+from companion.control import compiled_step
 from companion.core.step import ControlCore, Surroundings
 from companion.link.commands import CommandProtocol
 from companion.link.decode import INVALID, StateDecoder
@@ -50,13 +51,18 @@ class Companion(Loop, ReadyInputs):
         self.policy = flight.companion
         rate = flight.control_rate_hz
         self.core = ControlCore(mission, [self.vehicle],
-                                self.profile.rate_loop_model(mission.airframe, self.policy.rate_loop))
+                                self.profile.rate_loop_model(mission.airframe, self.policy.rate_loop),
+                                backend=self.policy.control_step)
         o = flight.origin
         self.swarm_origin = None if o is None else Geodetic(o.lat_deg, o.lon_deg, o.alt_m)
         self.origins = None if o is None else OriginFinder(self.swarm_origin)
         self.frame = SwarmFrame(None, None)  # until the origin is known (origin: local: for good)
         needs = (("origin",) if o is not None else ()) + (("hover",) if self.profile.hover_param else ()) \
             + ("autopilot", "start")
+        if self.core.backend == "compiled" and governor is not None:
+            # real time: no arming before the kernel is ready (its first step would wait for
+            # it, the setpoints lapse); in lockstep that wait stops the autopilot's clock too
+            needs += ("control",)
         self.phases = PhaseMachine(PhaseConfig.from_mission(mission, self.profile, set_thrust_option, needs))
         self.commands = CommandProtocol(link)
         self.watchdog = StreamWatchdog(rate)
@@ -140,6 +146,9 @@ class Companion(Loop, ReadyInputs):
         up = self._airborne(s.position)
         if self.phase is Phase.READY and (self.origins is None or "origin" in self.phases.state.met):
             s = self._at_start(s)
+        if self.phase is Phase.READY and "control" in self.phases.cfg.needs \
+                and "control" not in self.phases.state.met and compiled_step.warmed_up():
+            self._do(ev.Condition("control", True, "the compiled control step is ready"))
         missing = ()
         if self.peers is not None:
             self.peers.exchange(s, self.phases.state.in_control, self.phases.state.peer_status)
@@ -188,6 +197,8 @@ class Companion(Loop, ReadyInputs):
                 if self.profile.hover_param:
                     self._do(ev.Condition("hover", None, f"{self.profile.hover_param} not read yet"))
                 self._do(ev.Condition("start", None, "no state sample yet"))
+                if "control" in self.phases.cfg.needs:  # no arming before the kernel is ready
+                    self._do(ev.Condition("control", None, "the compiled control step is still compiling"))
             elif kind is ev.AskAgain:
                 self._ask_again()
             elif kind is ev.SetThrustOption:

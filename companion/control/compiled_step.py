@@ -181,6 +181,12 @@ def describe() -> str:
             "compiled in the background)")
 
 
+def warmed_up() -> bool:
+    """Whether the background warm-up has ended (compiled, or failed: then numpy flies)."""
+    thread = _warm["thread"]
+    return thread is None or not thread.is_alive()
+
+
 def wait_ready() -> tuple[float, str | None]:
     """Wait for the background warm-up: (seconds waited, error or None)."""
     t0 = time.perf_counter()

@@ -190,6 +190,10 @@ class CompanionSpec(_Strict):
     # and ready to fly (or flying), waiting at most peer_wait_s of autopilot time; then
     # missing_peers "refuse" stays on the ground (exit 1), "engage" flies without them.
     peer_wait_s: PositiveFloat = 20.0
+    # The control step: "auto" the compiled one (numba, the `fast` extra) where installed,
+    # else numpy; "numpy" always (no numba in the process: about 55 MB less PSS);
+    # "compiled" refuses to start without numba. A compiled step is ready before arming.
+    control_step: Literal["auto", "numpy", "compiled"] = "auto"
     missing_peers: Literal["refuse", "engage"] = "refuse"
     # Arming refused: asked again after arm_retry_s, doubling up to 8 s, for arm_timeout_s
     # of autopilot time.
