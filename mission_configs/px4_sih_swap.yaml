@@ -12,11 +12,10 @@
 #       --zenoh-connect tcp/127.0.0.1:7450
 # Positions are NED in the swarm frame at `origin`, instance 0's home; Q2's start is
 # instance 1's home there (its SIH_LOC_* on PX4's 1e-7 degree grid).
-# Flown twice on a 2-core host (2026-12-15): peer ages p50 <= 10 ms, p99 <= 23 ms in UNIX
-# time; pair >= 2.62 m (0.87 d) while both were engaged; final errors 0.43-0.53 m and tilt
-# up to 30 deg (missed: 0.3 m, 20 deg; PX4's clock ran 1.2 % behind UNIX time, i.e. the
-# host did not keep two SIH instances in real time). Each companion engages when its own
-# PX4 is ready, so Q1 starts about 10 s before Q2.
+# Flown with the start barrier (2026-12-15 19:58 UTC, a quiet 2-core host, nice -10): engaged
+# 1 ms apart in UNIX time; pair >= 2.70 m (0.90 d, SIH truth) while both were engaged; final
+# errors 0.154 / 0.218 m; tilt 23.8 / 22.5 deg (20 deg: missed, exit 1). Before the barrier
+# Q1 flew 10 s before Q2 took off. On a loaded host (load 7-13) the same flight failed badly.
 name: px4_sih_swap
 description: PX4 SIH, two vehicles booted 10 s apart swap places with d = 3 m, land
 frame: ned
