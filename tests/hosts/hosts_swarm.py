@@ -119,13 +119,15 @@ class HostsSwarm:
                                     stdin=subprocess.DEVNULL, stdout=out, stderr=out)
 
     def start_router(self, timeout_s: float = 20.0) -> float:
-        """Start the router and wait for its 'listening' line; the wall time of that line."""
+        """Start the router (``router_started``: the wall time) and wait for its 'listening'
+        line; the wall time of that line."""
         r = self.net.hosts[self.router_host]
         args = ["router"] + [a for addr in r.addresses.values() for a in ("--listen", f"tcp/{addr}:{ROUTER_PORT}")]
         if self.router_config is not None:
             args += ["--config", self.router_config]
         self.router_starts += 1
         name = f"router{self.router_starts}"
+        self.router_started = time.time()
         self.router_proc = self._popen(self.router_host, name, args)
         found = wait_for(lambda: self.watch.find(name, "listening on") or self.router_proc.poll() is not None,
                          timeout_s, "the router's 'listening' line")

@@ -114,14 +114,15 @@ def test_the_router_killed_for_two_seconds_mid_flight(swarm):
     wait_for(lambda: time.time() >= engaged + 7.0, 10, "7 s of flight")
     killed = s.kill_router()
     wait_for(lambda: time.time() >= killed + 2.0, 5, "2 s without the router")
-    back = s.start_router()
+    listening = s.start_router()
+    back = s.router_started  # the router's return: its process started again
     _check_flight(s, _wait_flown(s))
     d = s.mission.spec.nsb.d_m
     t, p = s.truth()
     during = pair_minima(t, p, d, window=(killed, back + 2.0))
     closest = min(during.items(), key=lambda kv: kv[1][0])
-    print(f"router down {back - killed:.2f} s (killed to listening again); closest pair from the kill "
-          f"to 2 s after its return: {closest[0]} {closest[1][0]:.2f} m")
+    print(f"router down {back - killed:.2f} s (killed to started again; listening {listening - back:.2f} s "
+          f"later); closest pair from the kill to 2 s after its return: {closest[0]} {closest[1][0]:.2f} m")
     assert closest[1][0] >= 0.6 * d, closest
     resumed = {}
     for vid in s.companions:
@@ -133,7 +134,7 @@ def test_the_router_killed_for_two_seconds_mid_flight(swarm):
             fresh = s.watch.find(vid, rf"peer {peer}: fresh", after=stale[0])
             assert fresh is not None, (vid, peer, s.watch.text(vid))
             resumed[f"{vid}<-{peer}"] = fresh[0] - back
-    print("sharing resumed after the router was listening again (s):",
+    print("peers fresh again after the router was started again (s):",
           json.dumps({k: round(v, 3) for k, v in sorted(resumed.items())}))
     assert max(resumed.values()) <= 2.0, resumed
     _ages(s)

@@ -17,15 +17,20 @@ def test_a_sitl_serves_only_the_vehicles_named_and_writes_their_truth(tmp_path):
     client = Client(base + 1)  # where the second vehicle named (Q4) sends
     try:
         wall0 = time.time()
-        r = subprocess.run([sys.executable, "-m", "sitl", "sitl", str(MISSION), "--vehicles", "Q4,Q3",
-                            "--port-base", str(base), "--speed", "4", "--duration", "2",
-                            "--truth", str(tmp_path / "truth.csv")], capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, r.stderr
-        lines = [ln for ln in r.stderr.splitlines() if "MAVLink UDP" in ln]
-        assert [ln.split(":")[0] for ln in lines] == ["Q4", "Q3"], r.stderr
-        assert f"system 2, MAVLink UDP 127.0.0.1:{base + 41} -> 127.0.0.1:{base + 1}" in lines[1], lines
-        hb = client.expect("HEARTBEAT", 5)
+        proc = subprocess.Popen([sys.executable, "-m", "sitl", "sitl", str(MISSION), "--vehicles", "Q4,Q3",
+                                 "--port-base", str(base), "--speed", "1", "--duration", "2",
+                                 "--truth", str(tmp_path / "truth.csv")],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        hb = client.expect("HEARTBEAT", 10)
         assert hb.get_srcSystem() == 2
+        # real time: SYSTEM_TIME tells the true UNIX time (SITLs on two hosts agree)
+        st = client.expect("SYSTEM_TIME", 5, where=lambda m: m.time_unix_usec > 0)
+        assert abs(st.time_unix_usec / 1e6 - time.time()) < 0.1, (st.time_unix_usec / 1e6, time.time())
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        lines = [ln for ln in err.splitlines() if "MAVLink UDP" in ln]
+        assert [ln.split(":")[0] for ln in lines] == ["Q4", "Q3"], err
+        assert f"system 2, MAVLink UDP 127.0.0.1:{base + 41} -> 127.0.0.1:{base + 1}" in lines[1], lines
     finally:
         client.close()
     rows = list(csv.DictReader((tmp_path / "truth.csv").open()))
