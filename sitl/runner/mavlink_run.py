@@ -22,7 +22,8 @@ from sitl.ports import ZENOH_PORT_OFFSET, check_free, local_port_offset
 from sitl.runner.companions import process_groups, spawn_companions
 from sitl.runner.end_action import await_end_action
 from sitl.runner.inproc import RunResult
-from sitl.runner.series import DERIVED_FIELDS, SERIES_FIELDS, fill_derived
+from sitl.runner.series import new_row
+from sitl.runner.stats import SeriesStats
 from sitl.vehicle.state import P, Q, ROTOR, TORQUE, THRUST, V, W, rotation_matrices
 
 log = logging.getLogger(__name__)
@@ -101,8 +102,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     sim = spec.simulation
     ticks = int(round(sim.duration_s * sim.control_rate_hz))
     log_every = int(round(sim.control_rate_hz / sim.log_rate_hz))
-    rec = {k: np.full((ticks + 1, len(ids)) + shape, np.nan) for k, shape in SERIES_FIELDS.items()
-           if k not in DERIVED_FIELDS}
+    stats = SeriesStats.for_mission(mission)  # the summary's figures, in bounded memory
+    row = new_row(len(ids))  # the tick being recorded
     recorded = -1
     interrupted = False
     stopped_by = None
@@ -149,14 +150,15 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 break
 
             def record(k=k):  # the state of t_k, as the telemetry just sent reports it
-                _record_state(server, rec, k, delta, mission, k / sim.control_rate_hz)
+                row["t"] = k / sim.control_rate_hz
+                _record_state(server, row, delta, mission, row["t"])
                 if progress is not None:
-                    progress.update(k / sim.control_rate_hz, rec["p_o"][k], rec["p_d"][k])
+                    progress.update(row["t"], row["p_o"], row["p_d"])
                 if recorder is not None and k % log_every == 0:
-                    recorder.append({f: rec[f][k] for f in rec if f not in DERIVED_FIELDS}
-                                    | {"t": k / sim.control_rate_hz})
+                    recorder.append(row)
             if k == ticks:
                 record()
+                stats.add(row)
                 recorded = k
                 wall_end = time.perf_counter()  # the companions' end action is not flight time
                 server.watch_stream = False
@@ -165,7 +167,9 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                                               spec.end_action, None if lockstep else speed)
                 break
             server.step(while_waiting=record)
-            _record_setpoints(server, rec, k)  # what acted over [t_k, t_k+1)
+            _record_setpoints(server, row)  # what acted over [t_k, t_k+1)
+            stats.add(row)
+            row = new_row(len(ids))
             recorded = k
             if not lockstep:
                 server.serve_until(wall_start + (server.t - t_start) / speed)
@@ -185,11 +189,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
         if recorder is not None:
             recorder.close()
     wall = (wall_end or time.perf_counter()) - (wall_start if recorded >= 0 else wall0)
-    series = {f: v[: recorded + 1] for f, v in rec.items()}
-    series["t"] = np.arange(recorded + 1) / sim.control_rate_hz
-    fill_derived(series, mission.obstacles)
-    result = RunResult(series, float(series["t"][-1]) if recorded >= 0 else 0.0, wall, interrupted,
-                       stopped_by)
+    result = RunResult(stats.finish(), recorded / sim.control_rate_hz if recorded >= 0 else 0.0, wall,
+                       interrupted, stopped_by)
     links = {vid: {"sitl": c} for vid, c in server.counters().items()}
     result.end_action = end_action  # the companions' end action, reported in summary.json
     if report_dir is not None:
@@ -202,25 +203,25 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     return result, links
 
 
-def _record_state(server, rec, k, delta, mission, t_mission) -> None:
+def _record_state(server, row, delta, mission, t_mission) -> None:
     x = server.x
     R = rotation_matrices(x)
-    rec["p_c"][k] = x[:, P]
-    rec["p_o"][k] = displaced_point(delta, x[:, P], R)
-    rec["v_o"][k] = displaced_point_velocity(delta, R, x[:, V], x[:, W])
-    rec["q"][k] = x[:, Q]
-    rec["omega"][k] = x[:, W]
-    rec["p_d"][k] = [v.reference(t_mission)[0] for v in mission.vehicles]
-    rec["thrust"][k] = server.last_wrench[:, THRUST]
-    rec["torque_cmd"][k] = server.last_wrench[:, TORQUE]
-    rec["rotor_speed"][k] = x[:, ROTOR]
+    row["p_c"] = x[:, P].copy()
+    row["p_o"] = displaced_point(delta, x[:, P], R)
+    row["v_o"] = displaced_point_velocity(delta, R, x[:, V], x[:, W])
+    row["q"] = x[:, Q].copy()
+    row["omega"] = x[:, W].copy()
+    row["p_d"] = np.array([v.reference(t_mission)[0] for v in mission.vehicles], float)
+    row["thrust"] = server.last_wrench[:, THRUST].copy()
+    row["torque_cmd"] = server.last_wrench[:, TORQUE].copy()
+    row["rotor_speed"] = x[:, ROTOR].copy()
 
 
-def _record_setpoints(server, rec, k) -> None:
+def _record_setpoints(server, row) -> None:
     for i, ap in enumerate(server.autopilots):
         sp = ap.setpoint
         if sp is not None and ap.offboard:
-            rec["thrust_cmd"][k, i] = sp.thrust * server.max_thrust
-            rec["thrust_sp"][k, i] = sp.thrust
+            row["thrust_cmd"][i] = sp.thrust * server.max_thrust
+            row["thrust_sp"][i] = sp.thrust
             if sp.rates is not None:
-                rec["rate_sp"][k, i] = sp.rates
+                row["rate_sp"][i] = sp.rates
