@@ -25,6 +25,11 @@ nsb:
   lambda2: [0.2, 0.2, 0.2]
   s_max1_m_s: 2.0
   s_max2_m_s: 2.0
+  # The velocity-aware sphere (d_eff = d + k_v max(0, closing speed)): across hosts the
+  # peers' states arrive 10-100 ms late; with the paper's sphere (k_v 0) the closest pair
+  # after separation is 3.48 m in-process (0.87 d) and came to 3.30 m (0.83 d) once across
+  # the namespace hosts while Q3 and Q4 climbed out; with k_v 1 s it is 3.97 m in-process.
+  velocity_sphere_k_s: 1.0
 vehicles:
   - {id: Q1, start: [-6.0, -7.0, 0.0], goal: [0.0, 2.0, 5.0]}
   - {id: Q2, start: [-6.0, -9.0, 0.0], goal: [6.0, 2.0, 5.0]}

@@ -87,12 +87,6 @@ def main(args) -> int:
         extra = f"; ground station {gcs[0].sock.getsockname()[1]} -> {gcs[0].peer[1]}" if gcs else ""
         print(f"{v.id}: {su.autopilot}, system {ep.sysid}, MAVLink UDP {ep.sock.getsockname()[0]}:"
               f"{ep.sock.getsockname()[1]} -> {ep.peer[0]}:{ep.peer[1]}{extra}", file=sys.stderr)
-    if not args.lockstep:
-        # Real time: SYSTEM_TIME tells the true UNIX time, as a GPS-synced autopilot does, so
-        # SITLs on different hosts agree. SitlServer keeps a whole boot second (exact offsets in
-        # lockstep), which put two SITLs up to 1 s apart. TODO(lead): move this into SitlServer.
-        server.boot_wall = time.time()
-        server._boot_unix_us = int(server.boot_wall * 1e6)
     try:
         with sigterm_as_interrupt():
             server.run(args.duration)

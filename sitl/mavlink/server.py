@@ -75,7 +75,7 @@ class SitlServer:
         self.estimator = Estimator(mission, self.setups)
         self.tick = 0
         self.boot_wall = time.time()
-        self._boot_unix_us = int(self.boot_wall) * 1_000_000
+        self._anchor_unix_time()
         self.faults = FaultSchedule(mission)
         self.mission_t0 = None  # autopilot time at which mission time starts; faults wait for it
         self.x_meas = self.x  # the state as the telemetry reports it (noise faults)
@@ -178,8 +178,21 @@ class SitlServer:
             self.tlog = None
 
     # -- the loop ---------------------------------------------------------------
+    def _anchor_unix_time(self) -> None:
+        """SYSTEM_TIME's UNIX time at autopilot time 0. Lockstep: the whole boot second (a
+        companion's offset is then exact). Real time: the true UNIX time, as a GPS-synced
+        autopilot tells it, so SITLs on different hosts agree (a whole second put two 0.92 s
+        apart)."""
+        if self.lockstep:
+            self._boot_unix_us = int(self.boot_wall) * 1_000_000
+        else:
+            self._boot_unix_us = int(round(self.boot_wall * 1e6))
+
     def run(self, duration_s: float | None = None, stop=None) -> None:
         """Run ticks until ``duration_s`` of autopilot time or ``stop()`` is true."""
+        if not self.lockstep and self.tick == 0:  # autopilot time starts now: UNIX time from here
+            self.boot_wall = time.time()
+            self._anchor_unix_time()
         wall0 = time.monotonic()
         t0 = self.t
         while duration_s is None or self.t < t0 + duration_s - 1e-9:
