@@ -81,4 +81,6 @@ class Loop:
                 self.governor.superseded_samples(len(msgs) - len(keep))
             msgs = keep
         for msg in msgs:
+            if self.phase is Phase.DONE:  # finished mid-batch: the rest is not acted on
+                return
             self.on_message(msg)

@@ -15,6 +15,7 @@ clocks or files.
 from __future__ import annotations
 
 import logging
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -184,3 +185,17 @@ class ControlCore:
             elif o[22]:
                 out.events.append(RateClipped(float(o[23])))
         return out
+
+
+def compile_ahead(mission) -> float | None:
+    """Compile the one-vehicle step's kernel here (or load it from numba's cache), so that
+    the cache is warm before companion processes start: a runner or a test starting N
+    companions at once on a cold cache would have them compile N times side by side (tens
+    of seconds on 2 cores, past a start barrier's wait). The seconds it took; None without
+    numba."""
+    if not compiled_step.available():
+        return None
+    t0 = time.perf_counter()
+    ControlCore(mission, [mission.vehicles[0]], None, backend="compiled")  # one kernel for every rate model
+    compiled_step.wait_ready()
+    return time.perf_counter() - t0

@@ -13,6 +13,7 @@ import json
 import subprocess
 import sys
 
+from companion.core.step import compile_ahead
 from sitl.ports import embedded_zenoh_endpoints
 
 
@@ -46,6 +47,8 @@ def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, ze
     ``module``: the one-per-process entry point (a test may wrap it, e.g. to slow it)."""
     spec = mission.spec
     ids = mission.vehicle_ids
+    if mission.flight.companion.control_step != "numpy":  # numba's cache warm before N companions start
+        compile_ahead(mission)
     procs, handles = [], [None] * len(ids)
     for g, members in enumerate(groups):
         hosted = len(members) > 1

@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.core.step import compile_ahead
 from companion.mission import load_mission
 from sitl.testing.pytest_plugin import CompanionHandle, _wait_for as wait_for
 
@@ -141,6 +142,7 @@ class HostsSwarm:
         return time.time()
 
     def start_vehicles(self) -> None:
+        compile_ahead(self.mission)  # numba's cache warm: four cold compiles at once outlast the barrier
         for host, ids in self.placement.items():
             self.sitls[host] = self._popen(host, f"sitl_{host}", [
                 "sitl", self.mission_path, "--vehicles", ",".join(ids), "--speed", "1",
