@@ -1,6 +1,7 @@
 """companion.overload: the order in which an overloaded companion sheds work, and the
 newest-state rule of a batch of messages (no sockets)."""
 
+from companion.core.phases import Phase
 from companion.overload import DOWN_AFTER_S, LADDER, PEER_RUNGS, WINDOW_S, Governor, LoadMeter
 
 
@@ -82,6 +83,7 @@ def test_a_batch_answers_only_its_newest_state_sample():
 
     class Fake(Loop):
         _state_kind = "ODOMETRY"
+        phase = Phase.ENGAGED
 
         def __init__(self):
             self.seen = []
@@ -90,6 +92,8 @@ def test_a_batch_answers_only_its_newest_state_sample():
 
         def on_message(self, msg):
             self.seen.append((msg.kind, msg.n))
+            if msg.kind == "COMMAND_ACK" and msg.n == 9:  # e.g. a refusal: the companion is done
+                self.phase = Phase.DONE
 
     f = Fake()
     f.on_batch([Msg("ODOMETRY", 1), Msg("HEARTBEAT", 2), Msg("ODOMETRY", 3), Msg("COMMAND_ACK", 4),
@@ -99,3 +103,5 @@ def test_a_batch_answers_only_its_newest_state_sample():
     f.seen.clear()
     f.on_batch([Msg("ODOMETRY", 7), Msg("HEARTBEAT", 8)])  # one state: nothing dropped
     assert f.seen == [("ODOMETRY", 7), ("HEARTBEAT", 8)] and f.governor.superseded == 2
+    f.on_batch([Msg("HEARTBEAT", 12), Msg("COMMAND_ACK", 9), Msg("STATUSTEXT", 10), Msg("ODOMETRY", 11)])
+    assert f.seen[-2:] == [("HEARTBEAT", 12), ("COMMAND_ACK", 9)]  # nothing acted on past DONE
