@@ -235,6 +235,8 @@ def test_peer_crash_garbage_and_token_loss(tmp_path):
         session = zenoh.open(cfg)
         try:
             pub = session.declare_publisher("quadswarm/t/vehicles/Q2/state")
+            # puts before Q1's subscriber is known to this session go nowhere
+            wait_for(lambda: pub.matching_status.matching, 10, "Q1's subscriber to be known")
             rng = np.random.default_rng(0)
             for _ in range(50):
                 pub.put(rng.bytes(int(rng.integers(0, 120))))
@@ -249,7 +251,11 @@ def test_peer_crash_garbage_and_token_loss(tmp_path):
         stack.procs[0].wait(timeout=10)
         report = json.loads((tmp_path / "Q1.json").read_text())
         dropped = report["peers"]["dropped"]
-        assert sum(dropped.values()) >= 50 and dropped.get("id_mismatch") == 1
+        # every sample is counted: decoded and dropped by reason, or (a governor shedding peer
+        # intake under load) coalesced into the peer's newest, which is decoded
+        overload = report["overload"] or {}
+        assert sum(dropped.values()) + overload.get("peer_samples_coalesced", 0) >= 50, (dropped, overload)
+        assert dropped.get("id_mismatch") == 1
     finally:
         stack.close()
 
