@@ -432,7 +432,7 @@ def test_reconfiguration_survives_loss_and_latency(tmp_path):
                    {"type": "latency", "mean_s": 0.010, "jitter_s": 0.005}]
     d["controller"]["latency_s"] = 0.02  # the known part of the delay, for the prediction
     # 0.8 d: which frames are lost depends on wall timing, so runs differ; the closest pair after
-    # separation was 8.46-9.25 m over six runs (0.85 d missed once, by 0.04 m)
+    # separation was 8.46-9.25 m over five runs (0.85 d missed once, by 0.04 m)
     d["success"].update({"min_pair_distance_m": 8.0, "max_tilt_deg": None})
     # the bad link slows the vehicles down (Q4 took 134-150+ s instead of 88 s): give them time
     d["simulation"]["duration_s"] = 300.0
