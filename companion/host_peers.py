@@ -34,7 +34,7 @@ from collections import deque
 from companion.peers.clock import AUTOPILOT
 from companion.peers.codec import READY, encode
 from companion.logs import LimitFilter
-from companion.peers.zenoh_link import _config, apply_sample
+from companion.peers.zenoh_link import _config, apply_sample, state_item
 
 log = logging.getLogger(__name__)
 log.addFilter(LimitFilter())
@@ -66,12 +66,7 @@ class HostBus:
 
     # zenoh threads: queue and wake only
     def _on_state(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            payload = bytes(sample.payload.to_bytes())
-        except Exception:  # noqa: BLE001
-            payload = b""
-        self._deliver(("state", key.split("/")[-2] if key.count("/") >= 3 else "", payload), None, True)
+        self._deliver(state_item(sample), None, True)
 
     def _on_alive(self, sample) -> None:
         import zenoh

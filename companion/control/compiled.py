@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 
 from companion.control.compiled_law import control_law
-from companion.control.compiled_pinv import combine_rows
+from companion.control.compiled_pinv import clip, combine_rows
 
 try:  # optional: pip install 'quadswarm[fast]'
     import numba
@@ -65,15 +65,6 @@ def _nan_to_num(x):
     return x
 
 
-def _clip(x, lim):
-    """np.clip(x, -lim, lim), NaN kept."""
-    if x < -lim:
-        return -lim
-    if x > lim:
-        return lim
-    return x
-
-
 def _nsb(mem, des, others, others_vel, radius, c, rows, work, out):
     """p_r_dot of nsb.nsb_velocity into out[0:3] and the active row count, or NEEDS_ROWS."""
     px, py, pz = mem[0], mem[1], mem[2]
@@ -83,12 +74,11 @@ def _nsb(mem, des, others, others_vel, radius, c, rows, work, out):
     p2y = des[4] + c[23] * (des[1] - py)
     p2z = des[5] + c[24] * (des[2] - pz)
     if sat:
-        s2x, s2y, s2z = _clip(p2x, s2m), _clip(p2y, s2m), _clip(p2z, s2m)
+        s2x, s2y, s2z = clip(p2x, s2m), clip(p2y, s2m), clip(p2z, s2m)
     else:
         s2x, s2y, s2z = p2x, p2y, p2z
     cx = cy = cz = 0.0
     count = 0
-    first = -1
     for j in range(m):
         dx, dy, dz = px - others[j, 0], py - others[j, 1], pz - others[j, 2]
         dist = math.sqrt(dx * dx + dy * dy + dz * dz)
@@ -119,8 +109,6 @@ def _nsb(mem, des, others, others_vel, radius, c, rows, work, out):
                 cx += w * sx
                 cy += w * sy
         if dist < rad and dist > 1e-9:
-            if count == 0:
-                first = j
             # insertion (stable) by distance, for the general case
             k = count
             while k > 0 and rows[k - 1, 3] > dist:
@@ -143,7 +131,7 @@ def _nsb(mem, des, others, others_vel, radius, c, rows, work, out):
         gain = lam1 * (rad - dist)
         p1x, p1y, p1z = rx * gain, ry * gain, rz * gain
         if sat:
-            p1x, p1y, p1z = _clip(p1x, s1), _clip(p1y, s1), _clip(p1z, s1)
+            p1x, p1y, p1z = clip(p1x, s1), clip(p1y, s1), clip(p1z, s1)
         lx, ly, lz = s2x + cx, s2y + cy, s2z + cz
         dot = rx * lx + ry * ly + rz * lz
         out[0], out[1], out[2] = p1x + lx - rx * dot, p1y + ly - ry * dot, p1z + lz - rz * dot
@@ -156,8 +144,7 @@ def control_step(st, des, others, others_vel, radius, mem, last, c, rm, v_in, us
     """One control step (core.step.ControlCore.step for one vehicle) into ``out``; ``mem``
     (the reference filter) advances. Returns DONE, or NEEDS_ROWS before changing anything
     but the filter's start (call again with ``use_v`` and p_r_dot in ``v_in``)."""
-    mass, jx, jy, jz, dmx, dmy, dmz, delta = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
-    g, h, dt = c[13], c[14], c[15]
+    delta, dt = c[7], c[15]
     qw, qx, qy, qz = st[3], st[4], st[5], st[6]
     # frames.quat_to_rotation
     r00 = qw * qw + qx * qx - qy * qy - qz * qz
@@ -218,7 +205,6 @@ def control_step(st, des, others, others_vel, radius, mem, last, c, rm, v_in, us
 if numba is not None:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
     _nan_to_num = _jit(_nan_to_num)
-    _clip = _jit(_clip)
     _nsb = _jit(_nsb)
     control_step_compiled = _jit(control_step)
     circle_reference_compiled = _jit(circle_reference)

@@ -88,9 +88,9 @@ def combine_rows(rows, k, c, p2x, p2y, p2z, cx, cy, cz, work, out):
             for n in range(3):
                 null[m, n] -= xm * (w[n, j] if tall else work[n, j] / s)
     if sat:
-        lx, ly, lz = _clip(p2x, s2) + cx, _clip(p2y, s2) + cy, _clip(p2z, s2) + cz
+        lx, ly, lz = clip(p2x, s2) + cx, clip(p2y, s2) + cy, clip(p2z, s2) + cz
         for m in range(3):
-            p1[m] = _clip(p1[m], s1)
+            p1[m] = clip(p1[m], s1)
     else:
         lx, ly, lz = p2x + cx, p2y + cy, p2z + cz
     for m in range(3):
@@ -98,7 +98,8 @@ def combine_rows(rows, k, c, p2x, p2y, p2z, cx, cy, cz, work, out):
     return True
 
 
-def _clip(x, lim):
+def clip(x, lim):
+    """np.clip(x, -lim, lim), NaN kept (the kernels' one clip)."""
     if x < -lim:
         return -lim
     if x > lim:
@@ -108,5 +109,5 @@ def _clip(x, lim):
 
 if numba is not None:
     _jit = numba.njit(cache=True, fastmath=False, nogil=True)
-    _clip = _jit(_clip)
+    clip = _jit(clip)
     combine_rows = _jit(combine_rows)

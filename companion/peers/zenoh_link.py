@@ -80,6 +80,17 @@ def _no_router(exc: Exception) -> bool:
     return "Unable to connect to any of" in str(exc)
 
 
+def state_item(sample) -> tuple:
+    """A Zenoh sample of ``.../vehicles/<id>/state`` as the queue's ``("state", id, payload)``
+    (an unreadable payload as empty bytes: the table drops and counts it)."""
+    key = str(sample.key_expr)
+    try:
+        payload = bytes(sample.payload.to_bytes())
+    except Exception:  # noqa: BLE001
+        payload = b""
+    return ("state", key.split("/")[-2] if key.count("/") >= 3 else "", payload)
+
+
 class ZenohPeers:
     def __init__(self, swarm: str, own_id: str, settings: ZenohSettings, table: PeerTable):
         self.table = table
@@ -137,12 +148,7 @@ class ZenohPeers:
 
     # zenoh threads: queue only
     def _on_state(self, sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            payload = bytes(sample.payload.to_bytes())
-        except Exception:  # noqa: BLE001
-            payload = b""
-        self._push(("state", key.split("/")[-2] if key.count("/") >= 3 else "", payload))
+        self._push(state_item(sample))
 
     def _on_alive(self, sample) -> None:
         import zenoh

@@ -1,6 +1,8 @@
 """Helpers for tests over real sockets on loopback: free ports, waits with deadlines, a pymavlink client."""
 
 import os
+import subprocess
+import sys
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -10,6 +12,23 @@ from pymavlink import mavutil  # noqa: E402
 # one implementation of each, in the plugin users get too
 from sitl.testing.pytest_plugin import _wait_for as wait_for  # noqa: E402,F401
 from sitl.testing.pytest_plugin import free_port_base  # noqa: E402,F401
+
+
+def quadswarm(*args, timeout=300):
+    """``python -m sitl ARGS``, output captured."""
+    return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def flat(d, prefix=""):
+    """A summary's numbers, by dotted key (to compare two runs' figures)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(flat(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[prefix + k] = v
+    return out
 
 
 class Client:

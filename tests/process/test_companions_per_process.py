@@ -2,31 +2,15 @@
 (companion.overload): over real sockets, the SITL in this process or the runner's."""
 
 import json
-import subprocess
-import sys
 
 import pytest
 import yaml
 
 from conftest import MISSIONS
-from harness import free_port_base
+from harness import flat, free_port_base, quadswarm
 
 pytestmark = pytest.mark.slow
 
-
-def quadswarm(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
-
-
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            out[prefix + k] = v
-    return out
 
 
 def _short(tmp_path, name, seconds, **zenoh):
@@ -48,7 +32,7 @@ def test_k_companions_per_process_fly_the_same_mission_as_one_per_process(tmp_pa
     for n, k in enumerate(runs):
         out = tmp_path / f"k{k}_{n}"
         r = quadswarm("run", mission, "--out", out, "--port-base", free_port_base(4),
-                      "--companions-per-process", k)
+                      "--companions-per-process", k, timeout=600)
         assert r.returncode == 0, r.stderr[-3000:]
         s = json.loads((out / "summary.json").read_text())
         assert s["companions_per_process"] == k
@@ -60,7 +44,7 @@ def test_k_companions_per_process_fly_the_same_mission_as_one_per_process(tmp_pa
             assert comp["overload"] is None  # lockstep never sheds work
             assert "engaged" in (out / f"companion_{vid}.log").read_text()
         assert s["end_action"]["completed"], s["end_action"]
-        figures[n] = _flat({key: s[key] for key in ("vehicles", "pairs", "obstacles")})
+        figures[n] = flat({key: s[key] for key in ("vehicles", "pairs", "obstacles")})
     for n in range(1, len(runs)):
         assert figures[n].keys() == figures[0].keys()
         for key, value in figures[0].items():

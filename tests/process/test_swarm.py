@@ -13,16 +13,12 @@ import yaml
 
 from conftest import MISSIONS
 from sitl.testing.pytest_plugin import as_in_a_terminal
-from harness import free_port_base, wait_for
+from harness import flat, free_port_base, quadswarm, wait_for
 from sitl.autopilot.machine import Mode
 from sitl.runner.series import read_series
 
 pytestmark = pytest.mark.slow
 
-
-def quadswarm(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True,
-                          text=True, timeout=timeout)
 
 
 def positions(csv):
@@ -60,16 +56,6 @@ def test_mavlink_circle_follows_the_inproc_run(tmp_path):
         assert png.stat().st_size > 10000 and png.read_bytes()[:4] == b"\x89PNG"
 
 
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        elif isinstance(v, (int, float)) and not isinstance(v, bool):
-            out[prefix + k] = v
-    return out
-
-
 @pytest.mark.parametrize("name,share_rate_hz", [("paper_static_obstacle.yaml", None),
                                                  ("paper_reconfiguration.yaml", None),
                                                  ("paper_reconfiguration.yaml", 25.0)])
@@ -86,7 +72,7 @@ def test_lockstep_runs_repeat_exactly(tmp_path, name, share_rate_hz):
         r = quadswarm("run", mission, "--out", tmp_path / f"run{k}", "--port-base", free_port_base())
         assert r.returncode == 0, r.stderr[-2000:]
         s = json.loads((tmp_path / f"run{k}" / "summary.json").read_text())
-        figures.append(_flat({k: s[k] for k in ("vehicles", "pairs", "obstacles")}))
+        figures.append(flat({k: s[k] for k in ("vehicles", "pairs", "obstacles")}))
     assert figures[0].keys() == figures[1].keys()
     for key, value in figures[0].items():
         assert value == pytest.approx(figures[1][key], abs=1e-9), key
