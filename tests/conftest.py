@@ -35,5 +35,7 @@ def pytest_addoption(parser):
                     help="PX4 SIH: a launcher (run as PATH INSTANCE) or a px4_sitl_sih build directory")
     group.addoption("--arducopter-sitl", default=None, metavar="PATH",
                     help="ArduCopter SITL: a launcher (run as PATH INSTANCE) or the arducopter binary")
+    parser.addoption("--hosts-flights", action="store_true",
+                     help="tests/hosts: also fly the real-time swarm across the namespace hosts (opt-in)")
     group.addoption("--sitl-instance", type=int, default=5, metavar="N",
                     help="instance number of the real SITLs (ports 14540+N, tcp 5760+10N; default 5)")

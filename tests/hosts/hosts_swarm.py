@@ -148,6 +148,10 @@ class HostsSwarm:
                 "sitl", self.mission_path, "--vehicles", ",".join(ids), "--speed", "1",
                 "--port-base", SITL_PORT_BASE, "--truth", self.tmp / f"truth_{host}.csv"])
             router_addr = self.net.hosts[self.router_host].addresses[host]
+            # its endpoints open before its companions start (they wait 10 s for a heartbeat; a
+            # first start in a fresh venv imports and compiles for seconds)
+            wait_for(lambda host=host, ids=ids: all(self.watch.find(f"sitl_{host}", rf"^{v}: .*MAVLink UDP")
+                                                    for v in ids), 60, f"the SITL on host {host} to open")
             for k, vid in enumerate(ids):
                 extra = ["--zenoh-mode", "client", "--zenoh-connect", f"tcp/{router_addr}:{ROUTER_PORT}",
                          "--report", str(self.tmp / f"report_{vid}.json")]
