@@ -48,8 +48,9 @@ class Hosted:
 
 
 class Host:
-    def __init__(self, hosted: list[Hosted], meter=None, stop=None, on_finished=None):
+    def __init__(self, hosted: list[Hosted], meter=None, stop=None, on_finished=None, busy_wait_s: float = 0.0):
         self.hosted = hosted
+        self.busy_wait_s = busy_wait_s  # lockstep with a core for each process: poll before sleeping
         self.on_finished = on_finished  # on_finished(h): close it, write its report
         self.meter = meter
         self.stop = stop
@@ -79,7 +80,22 @@ class Host:
                     h.exit_code = h.comp.exit_code
                 if h.exit_code is not None and self.on_finished is not None:
                     self._guarded(h, lambda: self.on_finished(h))  # its token goes, its report is there
+            if self.busy_wait_s > 0 and self._poll(self.busy_wait_s):
+                continue
             self.serve(0.05)
+
+    def _poll(self, for_s: float) -> bool:
+        """Poll the links for up to ``for_s`` (a sleeping process wakes ~50 us late); True
+        once something was served."""
+        until = time.perf_counter() + for_s
+        fds = [h.fd for h in self.hosted if h.exit_code is None and h not in self.stack]
+        if self.wake_fd is not None:
+            fds.append(self.wake_fd)
+        while time.perf_counter() < until:
+            if select.select(fds, [], [], 0.0)[0]:
+                self.serve(0.0)
+                return True
+        return False
 
     def serve(self, timeout_s: float) -> None:
         """Wait up to ``timeout_s`` for messages on the links of companions not inside a
@@ -196,6 +212,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set-guid-options", action="store_true")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
     p.add_argument("--lockstep", action="store_true")
+    p.add_argument("--busy-wait", type=float, default=0.0, metavar="S",
+                   help="lockstep: poll the links this long before sleeping (pays only while every "
+                        "process has a core of its own)")
     p.add_argument("--report-dir", default=None, metavar="DIR",
                    help="write companion_<ID>.json for each vehicle on its exit")
     p.add_argument("--log-dir", default=None, metavar="DIR", help="write companion_<ID>.log for each vehicle")
@@ -258,7 +277,7 @@ def main(argv=None) -> int:
             if not h.closed:
                 h.closed = True
                 close_companion(h.comp, h.report_path, len(args.vehicle))
-        host = Host(hosted, meter, lambda: bool(stopping), finished)
+        host = Host(hosted, meter, lambda: bool(stopping), finished, args.busy_wait if args.lockstep else 0.0)
         if bus is not None:
             bus.serve, host.wake_fd, host.on_wake = host.serve, bus.wake_r, bus.drain_wake
             host.blocked = bus.blocked

@@ -231,6 +231,17 @@ class Companion(Loop, ReadyInputs):
             self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, 1.0)
         if self.profile.prearm_bit:  # ArduPilot streams only what is asked for
             self.link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 2.0)
+        if self.policy.unused_streams == "stop":
+            self._stop_streams(self.decoder.unused_streams)
+            if self.origins is None or self.origins.origin is not None:
+                self._stop_streams(self.decoder.origin_streams)
+
+    def _stop_streams(self, ids) -> None:
+        """Ask the autopilot to stop these streams on this link (SET_MESSAGE_INTERVAL -1; a
+        lost command or a refusal only costs bandwidth: nothing waits for its ACK)."""
+        for msg_id in ids:
+            if msg_id not in self.decoder.streams:
+                self.link.set_message_interval(msg_id, 0.0)
 
     def _control(self, t: float, s) -> None:
         if self._held is not None and self.governor is not None and not self.governor.control_due():

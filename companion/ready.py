@@ -62,6 +62,8 @@ class ReadyInputs:
             log.warning("%s; keeping the origin in use since the ready phase", where,
                         extra={"once": "origin moved"})
             return
+        if self.policy.unused_streams == "stop" and "origin" not in self.phases.state.met:  # the first
+            self._stop_streams(self.decoder.origin_streams)
         self.frame = frame
         self._origin_dz = float(frame.offset[2])
         if "origin" in self.phases.state.met:

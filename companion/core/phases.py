@@ -22,6 +22,22 @@ from companion.core.phase_types import (ARM_RETRY_MAX_S, ASK_AGAIN_S, EXIT_ABORT
 from companion.link.mavlink_codec import mavlink
 
 
+_FIELDS = frozenset(f.name for f in dataclasses.fields(PhaseState))
+
+
+def _replace(st: PhaseState, **changes) -> PhaseState:
+    """``dataclasses.replace`` for the frozen :class:`PhaseState` (plain values, no
+    ``__post_init__``): a new instance with its dict copied, without re-running
+    ``__init__``: it runs on every sample, and this is ten times cheaper."""
+    if not changes.keys() <= _FIELDS:
+        raise TypeError(f"PhaseState has no field {sorted(changes.keys() - _FIELDS)}")
+    new = object.__new__(PhaseState)
+    d = new.__dict__
+    d.update(st.__dict__)
+    d.update(changes)
+    return new
+
+
 def advance(cfg: PhaseConfig, st: PhaseState, event) -> tuple[PhaseState, list]:
     """The next state and what to do, in order, for one event."""
     out: list = []
@@ -53,12 +69,12 @@ def _on_condition(cfg, st, ev: Condition, out):
         return st
     waiting = tuple((n, t) for n, t in st.waiting if n != ev.name)
     if ev.ok is None:
-        return dataclasses.replace(st, met=st.met - {ev.name}, waiting=waiting + ((ev.name, ev.text),))
+        return _replace(st, met=st.met - {ev.name}, waiting=waiting + ((ev.name, ev.text),))
     if ev.ok is False:
         return _finish(st, out, ev.text, exit_code=EXIT_ABORTED)
     if ev.name not in st.met:
         out.append(Notice(ev.name, ev.text))
-    st = dataclasses.replace(st, met=st.met | {ev.name}, waiting=waiting)
+    st = _replace(st, met=st.met | {ev.name}, waiting=waiting)
     return _maybe_ready(cfg, st, out)
 
 
@@ -67,7 +83,7 @@ def _on_thrust_option(cfg, st, ev: ThrustOption, out):
         if not st.thrust_ok:
             out.append(Notice("thrust option", f"{cfg.thrust_param} = {ev.value} has bit {cfg.thrust_bit}: "
                                                f"thrust is thrust"))
-            st = dataclasses.replace(st, thrust_ok=True)
+            st = _replace(st, thrust_ok=True)
         return _maybe_ready(cfg, st, out)
     if st.thrust_ok:  # it was right, and now is not (someone else set it)
         return st
@@ -76,7 +92,7 @@ def _on_thrust_option(cfg, st, ev: ThrustOption, out):
                                                    f"so thrust is thrust, not climb rate (set back "
                                                    f"to {ev.value} on exit)"))
         out.append(SetThrustOption(ev.value | cfg.thrust_bit))
-        return dataclasses.replace(st, thrust_option_was=ev.value if st.thrust_option_was is None
+        return _replace(st, thrust_option_was=ev.value if st.thrust_option_was is None
                                    else st.thrust_option_was)
     return _finish(st, out,
                    f"refusing to fly: {cfg.thrust_param} = {ev.value} lacks bit {cfg.thrust_bit.bit_length() - 1} "
@@ -94,11 +110,11 @@ def _on_tick(cfg, st, ev: Tick, out):
                                     f"{'; '.join(missing) or 'no state samples'}", exit_code=EXIT_ABORTED)
         if ev.wall_s - st.asked_wall_s >= ASK_AGAIN_S:
             out.append(AskAgain())
-            return dataclasses.replace(st, asked_wall_s=ev.wall_s)
+            return _replace(st, asked_wall_s=ev.wall_s)
         return st
     if st.stopping:
         if st.stop_wall_s is None:
-            return dataclasses.replace(st, stop_wall_s=ev.wall_s)
+            return _replace(st, stop_wall_s=ev.wall_s)
         if ev.wall_s - st.stop_wall_s > STOP_WAIT_S:
             return _finish(st, out, f"stopped on request; {st.ending} not acknowledged within "
                                     f"{STOP_WAIT_S:g} s")
@@ -111,7 +127,7 @@ def _peers_ready(cfg, st, ev: Sample, out) -> tuple[bool, PhaseState]:
     if not ev.missing_peers or st.rejoining:
         return True, st
     if st.barrier_s is None:
-        st = dataclasses.replace(st, barrier_s=ev.time_s)
+        st = _replace(st, barrier_s=ev.time_s)
     if ev.time_s - st.barrier_s <= cfg.peer_wait_s:
         return False, st
     names = ", ".join(sorted(ev.missing_peers))
@@ -120,7 +136,7 @@ def _peers_ready(cfg, st, ev: Sample, out) -> tuple[bool, PhaseState]:
             out.append(Notice("peers missing", f"engaging without peers {names} (not heard or not "
                                                f"ready within {cfg.peer_wait_s:g} s; "
                                                f"companion.missing_peers: engage)"))
-            st = dataclasses.replace(st, told_missing=True)
+            st = _replace(st, told_missing=True)
         return True, st
     return False, _finish(st, out, f"peers {names} not heard or not ready to fly within "
                                    f"{cfg.peer_wait_s:g} s: refusing to take off (wrong Zenoh credentials "
@@ -138,17 +154,17 @@ def _arm_retry(cfg, st, ev: Sample, out) -> PhaseState:
                                 f"{ev.time_s - st.arm_first_s:.0f} s (result {st.arm_result}{why}); "
                                 f"aborting", exit_code=EXIT_ABORTED)
     out.append(Command("arm"))
-    return dataclasses.replace(st, arm_refused_s=None)
+    return _replace(st, arm_refused_s=None)
 
 
 def _on_sample(cfg, st, ev: Sample, out):
     if st.phase is Phase.CONNECT:
         return st
-    st = dataclasses.replace(st, last_sample_s=ev.time_s,
+    st = _replace(st, last_sample_s=ev.time_s,
                              first_sample_s=ev.time_s if st.first_sample_s is None else st.first_sample_s)
     if st.arm_due:
         out.append(Command("arm"))
-        st = dataclasses.replace(st, arm_due=False, arm_first_s=ev.time_s)
+        st = _replace(st, arm_due=False, arm_first_s=ev.time_s)
     if st.phase is Phase.ARM and st.arm_refused_s is not None:
         st = _arm_retry(cfg, st, ev, out)
         if st.phase is Phase.DONE:
@@ -176,7 +192,7 @@ def _on_sample(cfg, st, ev: Sample, out):
             return st
     if st.phase is Phase.ENGAGED:
         if st.t0 is None:  # the mission clock starts once; a re-engagement keeps it
-            st = dataclasses.replace(st, t0=ev.time_s)
+            st = _replace(st, t0=ev.time_s)
         t = ev.time_s - st.t0
         if t < cfg.duration_s:
             out.append(Control(t))
@@ -207,7 +223,7 @@ def _on_ack(cfg, st, ev: Ack, out):
         retry = min(cfg.arm_retry_s * 2 ** (n - 1), ARM_RETRY_MAX_S)
         out.append(Notice("arming refused", f"arming refused (result {ev.result}); asking again in "
                                             f"{retry:g} s"))
-        return dataclasses.replace(st, arm_refusals=n, arm_refused_s=st.last_sample_s, arm_result=ev.result)
+        return _replace(st, arm_refusals=n, arm_refused_s=st.last_sample_s, arm_result=ev.result)
     if ev.command == mavlink.MAV_CMD_DO_SET_MODE and st.phase is Phase.ENDING and not st.end_acked:
         if not ok:
             return _finish(st, out, f"{st.ending} refused (result {ev.result})", exit_code=EXIT_ABORTED)
@@ -215,7 +231,7 @@ def _on_ack(cfg, st, ev: Ack, out):
             return _finish(st, out, f"stopped on request: {st.ending} accepted")
         if st.ending == "land":
             out.append(Notice("landing", "land accepted; waiting for the disarm"))
-            return dataclasses.replace(st, end_acked=True, ending_s=st.last_sample_s)
+            return _replace(st, end_acked=True, ending_s=st.last_sample_s)
         return _finish(st, out, f"mission complete: {st.ending} accepted")
     return st
 
@@ -237,12 +253,12 @@ def _on_heartbeat(cfg, st, ev: Heartbeat, out):
 
 def _on_status_text(cfg, st, ev: StatusText, out):
     out.append(Notice("autopilot says", f"autopilot says: {ev.text}"))
-    return dataclasses.replace(st, status_text=ev.text)
+    return _replace(st, status_text=ev.text)
 
 
 def _on_verdict(cfg, st, ev: Verdict, out):
     out.append(Notice("verdict", ev.text))
-    return st if ev.ok else dataclasses.replace(st, exit_code=EXIT_ABORTED)
+    return st if ev.ok else _replace(st, exit_code=EXIT_ABORTED)
 
 
 def _on_check_failed(cfg, st, ev: CheckFailed, out):
@@ -257,7 +273,7 @@ def _on_stop(cfg, st, ev: Stop, out):
     if st.phase in (Phase.ARM, Phase.TAKEOFF, Phase.ENGAGED):  # armed, or about to be: hold
         return _end(cfg, st, out, "hold", "stopping on request: hold", exit_code=EXIT_ABORTED, stopping=True)
     if st.phase is Phase.ENDING and not st.end_acked:  # its end action is asked for already
-        return dataclasses.replace(st, stopping=True, exit_code=EXIT_ABORTED)
+        return _replace(st, stopping=True, exit_code=EXIT_ABORTED)
     return _finish(st, out, "stopping on request" + (" (the vehicle keeps landing)" if st.ending else ""),
                    exit_code=EXIT_ABORTED)
 

@@ -63,6 +63,24 @@ class StateDecoder:
             return [mavlink.MAVLINK_MSG_ID_ODOMETRY]
         return [mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED]
 
+    @property
+    def unused_streams(self) -> list[int]:
+        """Streams an autopilot commonly sends by default that no part of the companion
+        reads with this source (the origin's messages are :attr:`origin_streams`)."""
+        other = (mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION if self.source == "odometry"
+                 else mavlink.MAVLINK_MSG_ID_ODOMETRY)
+        return [mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HIGHRES_IMU,
+                mavlink.MAVLINK_MSG_ID_ALTITUDE, other]
+
+    @property
+    def origin_streams(self) -> list[int]:
+        """Streams read only to learn the local origin (:class:`companion.swarm_frame.OriginFinder`),
+        and not by this source: unused once the origin is known."""
+        ids = [mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT]
+        if self.source == "odometry":
+            ids.append(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED)
+        return ids
+
     def feed(self, msg, mtype: str):
         """A VehicleState, INVALID, or None (no state in this message)."""
         if mtype == "ODOMETRY" and self.source == "odometry":

@@ -195,6 +195,12 @@ class CompanionSpec(_Strict):
     # "compiled" refuses to start without numba. A compiled step is ready before arming.
     control_step: Literal["auto", "numpy", "compiled"] = "auto"
     missing_peers: Literal["refuse", "engage"] = "refuse"
+    # "stop": once streaming, ask the autopilot (SET_MESSAGE_INTERVAL -1) to stop the
+    # default streams on this link that the companion never reads (ATTITUDE, HIGHRES_IMU,
+    # ALTITUDE, the other state source's messages; GLOBAL_POSITION_INT and a position
+    # stream that is not the state source once the local origin is known): less for the
+    # autopilot to send and for this companion to decode. "keep": leave them as they are.
+    unused_streams: Literal["stop", "keep"] = "stop"
     # Arming refused: asked again after arm_retry_s, doubling up to 8 s, for arm_timeout_s
     # of autopilot time.
     arm_retry_s: PositiveFloat = 1.0

@@ -62,7 +62,7 @@ def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, ze
             cmd += ["--autopilot", autopilot]
         if autopilot == "ardupilot":  # as a user flying ArduCopter does: thrust must mean thrust
             cmd.append("--set-guid-options")
-        if busy_wait_s > 0 and not hosted:
+        if busy_wait_s > 0:
             cmd += ["--busy-wait", f"{busy_wait_s:g}"]
         if hosted:
             if reports[members[0]] is not None:

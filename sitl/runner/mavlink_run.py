@@ -84,9 +84,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
         except SigningKeyError as exc:
             raise RunError(str(exc)) from None
     # Polling instead of sleeping saves a wake-up per message, but only pays while
-    # every process (the SITL and each companion) has a core of its own.
-    busy = BUSY_WAIT_S if lockstep and len(groups) == len(mission.vehicles) \
-        and len(groups) + 1 <= (os.cpu_count() or 1) else 0.0  # a host serves K links: it never spins
+    # every process (the SITL and each companion or host of K) has a core of its own.
+    busy = BUSY_WAIT_S if lockstep and len(groups) + 1 <= (os.cpu_count() or 1) else 0.0
     zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
     _check_ports(mission, off, zenoh_base, groups)
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=off,

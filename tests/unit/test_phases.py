@@ -370,3 +370,17 @@ def test_advance_is_pure():
     assert st == PhaseState() and st2.phase is Phase.STREAM
     assert advance(CFG, st, Connected(mavlink.MAV_AUTOPILOT_PX4)) == (st2, out)
     assert advance(CFG, st, Sample(1.0)) == (st, [])  # no samples before the autopilot is found
+
+
+def test_the_fast_state_copy_is_dataclasses_replace():
+    import dataclasses
+
+    from companion.core.phases import _replace
+    st = PhaseState(phase=Phase.ARM, met=frozenset({"origin"}), arm_refusals=2)
+    changes = dict(last_sample_s=3.5, arm_due=True, waiting=(("x", "y"),))
+    fast, ref = _replace(st, **changes), dataclasses.replace(st, **changes)
+    assert fast == ref and fast is not st and st.last_sample_s is None  # the original is untouched
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.phase = Phase.DONE
+    with pytest.raises(TypeError, match="no field"):
+        _replace(st, lats_sample_s=1.0)
