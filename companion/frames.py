@@ -70,6 +70,11 @@ def cross(a, b) -> np.ndarray:
 def quat_to_rotation(q: np.ndarray) -> np.ndarray:
     """R_b^n from a unit quaternion [w, x, y, z] (batched over leading axes)."""
     q = np.asarray(q, dtype=float)
+    if q.ndim == 1:  # one quaternion (the companion's case): plain floats, the same terms
+        w, x, y, z = q.tolist()
+        return np.array([[w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                         [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+                         [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z]])
     qq = q[..., :, None] * q[..., None, :]
     return (qq.reshape(q.shape[:-1] + (16,)) @ _QQ_TO_R).reshape(q.shape[:-1] + (3, 3))
 

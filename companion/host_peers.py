@@ -10,8 +10,9 @@ How samples reach each hosted companion:
   host's select());
 - **co-hosted peers**: a companion's publish puts its payload on its Zenoh
   publisher (for the other processes) and hands the same bytes to the queues of
-  the companions beside it, in the same call. Each table decodes them as it
-  would a remote sample: same payload, same checks, same time base. A deployment
+  the companions beside it, in the same call. Each table takes them as it
+  would a remote sample: same payload, same checks, same time base; a payload is
+  decoded once per process (:func:`companion.peers.codec.shared_decoder`). A deployment
   (one companion per process) never takes this path: it has no co-hosted peer;
 - **liveliness**: every companion's token is declared on the session; the
   session's liveliness subscriber (history on) sees local and remote tokens
@@ -32,7 +33,7 @@ import time
 from collections import deque
 
 from companion.peers.clock import AUTOPILOT
-from companion.peers.codec import READY, encode
+from companion.peers.codec import READY, encode, shared_decoder
 from companion.logs import LimitFilter
 from companion.peers.zenoh_link import _config, apply_sample, state_item
 
@@ -54,6 +55,7 @@ class HostBus:
         os.set_blocking(self.wake_w, False)
         self.serve = None  # serve(timeout_s): the host's loop, run while a member waits
         self.blocked: set = set()  # ids of the hosted companions inside a batch now (the host keeps it)
+        self.decode = shared_decoder()  # each payload object reaches every member: decoded once
         self.session = zenoh.open(_config(settings))
         try:
             self._sub = self.session.declare_subscriber(
@@ -153,8 +155,9 @@ class HostedPeers:
             yield queue.popleft()
 
     def pump(self, now: float) -> None:
+        decoder = self.bus.decode
         for sample in self.take():
-            apply_sample(self.table, sample, now)
+            apply_sample(self.table, sample, now, decoder)
 
     def wait(self, missing, now: float, timeout_s: float) -> bool:
         """Pump until ``missing()`` is 0 or ``timeout_s`` wall seconds pass, serving the

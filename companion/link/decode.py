@@ -19,10 +19,12 @@ INVALID = object()  # a state message that cannot be used
 
 
 def _checked(q, vals):
-    q = np.array(q, float)
-    if not (np.all(np.isfinite(q)) and np.linalg.norm(q) > 0.5 and all(map(math.isfinite, vals))):
+    """The unit quaternion of a state message, or None if it or any of ``vals`` is unusable."""
+    q = [float(c) for c in q]
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if not (math.isfinite(n) and n > 0.5 and all(map(math.isfinite, vals))):
         return None
-    return q / np.linalg.norm(q)
+    return np.array(q) / n
 
 
 def state_from_attitude_position(att, pos) -> VehicleState | None:

@@ -32,6 +32,7 @@ status, a non-finite number, or an id that is not the one in the key) is rejecte
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass
@@ -115,3 +116,17 @@ def decode(payload: bytes, expected_id: str | None = None) -> PeerState:
     if not all(math.isfinite(v) for v in vals):
         raise PayloadError("not_finite")
     return PeerState(vehicle_id, seq, time_us, np.array(vals[0:3]), np.array(vals[3:6]), time_base, status)
+
+
+def shared_decoder(maxsize: int = 1024):
+    """:func:`decode` for the tables of one process that all receive the same payload
+    objects (:mod:`companion.host_peers`): each payload is decoded once, and every table
+    gets the same :class:`PeerState`, its arrays read-only. A payload that fails is
+    decoded (and so counted) again by each table, as it would be alone."""
+    @functools.lru_cache(maxsize=maxsize)
+    def shared(payload: bytes, expected_id: str | None = None) -> PeerState:
+        state = decode(payload, expected_id)
+        state.position.flags.writeable = False
+        state.velocity.flags.writeable = False
+        return state
+    return shared

@@ -102,12 +102,13 @@ class PeerTable:
             if peer_id in self.peers:
                 self.peers[peer_id].alive = False
 
-    def on_payload(self, key_id: str, payload: bytes, now: float) -> PeerState | None:
-        """A sample from the key ``.../vehicles/<key_id>/state``; None if dropped."""
+    def on_payload(self, key_id: str, payload: bytes, now: float, decoder=decode) -> PeerState | None:
+        """A sample from the key ``.../vehicles/<key_id>/state``; None if dropped.
+        ``decoder``: :func:`companion.peers.codec.decode`, or a process's shared one."""
         if key_id == self.own_id:
             return None
         try:
-            state = decode(payload, expected_id=key_id)
+            state = decoder(payload, key_id)
         except PayloadError as exc:
             self.note_dropped(exc.reason)
             return None

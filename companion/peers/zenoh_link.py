@@ -25,7 +25,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from companion.peers.clock import AUTOPILOT
-from companion.peers.codec import READY, encode
+from companion.peers.codec import READY, decode, encode
 from companion.peers.table import PeerTable
 
 
@@ -60,11 +60,11 @@ def _config(settings: ZenohSettings):
     return cfg
 
 
-def apply_sample(table: PeerTable, sample, now: float) -> None:
+def apply_sample(table: PeerTable, sample, now: float, decoder=decode) -> None:
     """One sample of :meth:`ZenohPeers.take` into the table, at own autopilot time ``now``."""
     kind, peer, data = sample
     if kind == "state":
-        table.on_payload(peer, data, now)
+        table.on_payload(peer, data, now, decoder)
     else:
         table.on_token(peer, data)
 

@@ -56,3 +56,11 @@ def test_quaternion_rate_matrix_is_half_q_times_omega(rng):
 def test_enu_ned():
     assert np.allclose(enu_to_ned([1.0, 2.0, 3.0]), [2.0, 1.0, -3.0])
     assert np.allclose(enu_to_ned(enu_to_ned([1.0, 2.0, 3.0])), [1.0, 2.0, 3.0])
+
+
+def test_one_quaternion_takes_the_scalar_path_and_equals_the_batched_one(rng):
+    q = random_quats(rng, 200)
+    batched = quat_to_rotation(q)
+    for qi, Ri in zip(q, batched):
+        one = quat_to_rotation(qi)
+        assert one.shape == (3, 3) and np.max(np.abs(one - Ri)) < 1e-15

@@ -234,3 +234,21 @@ def test_peer_times_in_unix_time_are_mapped_into_own_autopilot_time():
     assert t.missing_states(10_500_000, ["Q2"]) == [] and t.missing_states(10_510_000, ["Q2"]) == ["Q2"]
     t.on_payload("Q3", encode("Q3", 1, 99, [0, 0, 0], [0, 0, 0]), 10.6)  # autopilot time: arrival
     assert t.peers["Q3"].received_at == 10.6
+
+
+def test_a_shared_decoder_decodes_each_payload_once_and_each_table_counts_its_drops():
+    from companion.peers.codec import shared_decoder
+    shared = shared_decoder()
+    a, b = PeerTable("Q1"), PeerTable("Q3")
+    data = encode("Q2", 1, 1_000_000, [5, 0, 0], [1, 0, 0])
+    sa, sb = a.on_payload("Q2", data, 1.0, shared), b.on_payload("Q2", data, 1.0, shared)
+    assert sa is sb  # one decode for both tables
+    ref = decode(data, "Q2")
+    assert (sa.vehicle_id, sa.seq, sa.time_us, sa.status) == (ref.vehicle_id, ref.seq, ref.time_us, ref.status)
+    assert np.array_equal(sa.position, ref.position) and np.array_equal(sa.velocity, ref.velocity)
+    with pytest.raises(ValueError):
+        sa.position[0] = 9.0  # shared: read-only
+    assert shared.cache_info().hits == 1 and shared.cache_info().misses == 1
+    bad = encode("Q2", 2, 2_000_000, [np.nan, 0, 0], [0, 0, 0])
+    assert a.on_payload("Q2", bad, 2.0, shared) is None and b.on_payload("Q2", bad, 2.0, shared) is None
+    assert a.dropped == {"not_finite": 1} and b.dropped == {"not_finite": 1}
