@@ -132,6 +132,8 @@ class PeerExchange:
     def surroundings(self, now: float, obstacles: np.ndarray, d: float) -> Surroundings:
         """The obstacles, then the peers to avoid now (stale ones with a growing radius)."""
         pos, rad, _, vel = self.table.avoidance_set(now, d)
+        if not len(obstacles):
+            return Surroundings(pos, vel, rad)
         return Surroundings(np.vstack([obstacles, pos]), np.vstack([np.zeros_like(obstacles), vel]),
                             np.concatenate([np.full(len(obstacles), d), rad]))
 

@@ -131,19 +131,16 @@ class PeerTable:
 
     def avoidance_set(self, now: float, d: float):
         """(positions (k, 3), radii (k,), ids, velocities (k, 3)) of the peers to avoid now."""
-        pos, rad, ids, vel = [], [], [], []
-        for pid, rec in sorted(self.peers.items()):
-            age = now - rec.received_at
-            if age > self.lost_after_s:  # lost for good
-                continue
-            grow = self.speed_bound * max(0.0, age - self.stale_after_s)
-            carried = max(0.0, min(age, self.stale_after_s))
-            pos.append(np.asarray(rec.state.position) + carried * np.asarray(rec.state.velocity))
-            rad.append(d + grow)
-            ids.append(pid)
-            vel.append(rec.state.velocity)
-        return (np.array(pos, float).reshape(-1, 3), np.array(rad, float), ids,
-                np.array(vel, float).reshape(-1, 3))
+        recs = [(pid, rec) for pid, rec in sorted(self.peers.items())
+                if now - rec.received_at <= self.lost_after_s]  # older: lost for good
+        if not recs:
+            return np.zeros((0, 3)), np.zeros(0), [], np.zeros((0, 3))
+        age = now - np.array([rec.received_at for _, rec in recs], float)
+        vel = np.array([rec.state.velocity for _, rec in recs], float)
+        carried = np.maximum(0.0, np.minimum(age, self.stale_after_s))  # dead reckoning up to stale
+        pos = np.array([rec.state.position for _, rec in recs], float) + carried[:, None] * vel
+        rad = d + self.speed_bound * np.maximum(0.0, age - self.stale_after_s)
+        return pos, rad, [pid for pid, _ in recs], vel
 
     def status(self, peer_id: str, now: float) -> str:
         rec = self.peers.get(peer_id)

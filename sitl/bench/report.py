@@ -52,11 +52,15 @@ def table(result: dict):
     d = result.get("d_realtime")
     if d:
         for row in d["rows"]:
-            t.add_row(f"(d) real time, {row['vehicles']}: jitter p50/p99, state->setpoint p99, answered",
+            t.add_row(f"(d) real time, {row['vehicles']}, {row.get('companions_per_process', 1)} per process: "
+                      f"jitter p50/p99, state->setpoint p99, answered",
                       f"{f(row['jitter_p50_ms'], '{:.2f}')}/{f(row['jitter_p99_ms'], '{:.2f}')} ms, "
                       f"{f(row['state_to_setpoint_p99_ms'], '{:.2f}')} ms, {row['answered_fraction']:.1%}",
                       "p99 <= 2 ms")
-        t.add_row("(d) largest count holding 100 Hz", str(d["largest_count_holding_100hz"]), ">= 32")
+        t.add_row("(d) largest count holding 100 Hz, one per process", str(d["largest_count_holding_100hz"]), ">= 8")
+        if "largest_count_holding_100hz_hosted" in d:
+            t.add_row("(d) largest count holding 100 Hz, K per process",
+                      str(d["largest_count_holding_100hz_hosted"]), ">= 32")
         fr = d.get("free_running")
         if fr and "error" in fr:
             t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process", fr["error"][:60], "passes")

@@ -140,24 +140,39 @@ def _timing_figures(server, dt: float) -> dict:
             "answered_fraction": answered / expected, "late_answers": late}
 
 
-def bench_realtime(quick: bool, tmp: Path, counts=None) -> dict:
+def _realtime_row(n: int, per_process: int, duration: float, tmp: Path, rss: list) -> dict:
+    spec = _grid_spec(n, duration)
+    spec["name"] = f"{spec['name']}_k{per_process}"
+    mission, result, server, peaks = _run_stack(spec, tmp, lockstep=False, timing=True, per_process=per_process)
+    rss += peaks
+    fig = _timing_figures(server, 1.0 / mission.spec.simulation.control_rate_hz)
+    fig["vehicles"], fig["companions_per_process"] = n, per_process
+    fig["cpu_s_per_sim_s"] = result.cpu_s / max(result.sim_time_s, 1e-9)  # of 2 cores here: 2.0 is all
+    fig["stopped_by"] = result.stopped_by  # e.g. a companion whose autopilot failed safe
+    fig["holds_100hz"] = bool(fig["jitter_p99_ms"] is not None and fig["jitter_p99_ms"] <= 2.0
+                              and fig["answered_fraction"] >= 0.99 and result.stopped_by is None)
+    return fig
+
+
+def bench_realtime(quick: bool, tmp: Path, counts=None, hosted=None) -> dict:
+    """One companion process per vehicle for ``counts`` (up to the first count of 8 or
+    more that misses); then ``hosted`` (vehicles, K) rows, K companions per process."""
     counts = counts or ((1, 2) if quick else (1, 2, 4, 8, 16, 24, 32))
+    hosted = hosted if hosted is not None else (((4, 2),) if quick else ((16, 8), (32, 16), (32, 32)))
     duration = 3.0 if quick else 10.0
-    rows, rss, best = [], [], 0
+    rows, rss, best, best_hosted = [], [], 0, 0
     for n in counts:
-        spec = _grid_spec(n, duration)
-        mission, result, server, peaks = _run_stack(spec, tmp, lockstep=False, timing=True)
-        rss += peaks
-        fig = _timing_figures(server, 1.0 / mission.spec.simulation.control_rate_hz)
-        fig["vehicles"] = n
-        fig["stopped_by"] = result.stopped_by  # e.g. a companion whose autopilot failed safe
-        fig["holds_100hz"] = bool(fig["jitter_p99_ms"] is not None and fig["jitter_p99_ms"] <= 2.0
-                                  and fig["answered_fraction"] >= 0.99 and result.stopped_by is None)
+        fig = _realtime_row(n, 1, duration, tmp, rss)
         if fig["holds_100hz"]:
             best = max(best, n)
         rows.append(fig)
         if not fig["holds_100hz"] and n >= 8:
             break  # larger swarms only do worse
+    for n, k in hosted:
+        fig = _realtime_row(n, k, duration, tmp, rss)
+        if fig["holds_100hz"]:
+            best_hosted = max(best_hosted, n)
+        rows.append(fig)
     return {"criterion": "p99 control-period jitter <= 2 ms and >= 99% of ticks answered",
             "seconds_each": duration, "rows": rows, "largest_count_holding_100hz": best,
-            "companion_memory": rss}
+            "largest_count_holding_100hz_hosted": best_hosted, "companion_memory": rss}
