@@ -52,14 +52,30 @@ def _check_ports(mission, offboard_base: int, zenoh_base: int, groups) -> None:
     check_free(ports)
 
 
-def _check_children(procs, ids, expected=()) -> None:
+def _last_line(log_dir, vid: str) -> str:
+    """The last line of a companion's log (its reason, when it exits), or ''."""
+    if log_dir is None:
+        return ""
+    try:
+        with open(log_dir / f"companion_{vid}.log", "rb") as f:
+            f.seek(0, 2)
+            f.seek(max(0, f.tell() - 4096))
+            lines = [ln.strip() for ln in f.read().decode("utf-8", "replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1][:300] if lines else ""
+
+
+def _check_children(procs, ids, expected=(), log_dir=None) -> None:
     for i, (vid, p) in enumerate(zip(ids, procs)):
         if i in expected:  # killed by a companion_crash fault
             continue
         code = p.poll()
         # 0: its mission is complete (in real time its clock may start a tick before ours)
         if code is not None and code != 0:
-            raise RunError(f"companion {vid} exited with code {code} (see its log, companion_{vid}.log)")
+            last = _last_line(log_dir, vid)
+            raise RunError(f"companion {vid} exited with code {code}" + (f" ({last})" if last else "")
+                           + f"; see its log, companion_{vid}.log")
 
 
 def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, speed: float = 1.0,
@@ -117,13 +133,13 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                                            companion_module)
         deadline = time.monotonic() + CONNECT_TIMEOUT_S
         while not all(ep.companion_seen_wall for ep in server.endpoints):
-            _check_children(procs, ids)
+            _check_children(procs, ids, log_dir=report_dir)
             if time.monotonic() > deadline:
                 raise RunError(f"companions did not connect within {CONNECT_TIMEOUT_S:g} s")
             server.serve_until(time.monotonic() + 0.05)
         deadline = time.monotonic() + ENGAGE_TIMEOUT_S
         while not all(ap.offboard for ap in server.autopilots):
-            _check_children(procs, ids)
+            _check_children(procs, ids, log_dir=report_dir)
             if time.monotonic() > deadline:
                 raise RunError(f"vehicles did not arm in OFFBOARD within {ENGAGE_TIMEOUT_S:g} s")
             server.step()
@@ -142,7 +158,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                 crashed.add(i)
                 log.warning("fault: companion %s killed at t=%.2f s", ids[i], k / sim.control_rate_hz)
             try:
-                _check_children(procs, ids, crashed)
+                _check_children(procs, ids, crashed, report_dir)
             except RunError as exc:  # in flight: keep what was flown, say why it ended
                 stopped_by = str(exc)
                 wall_end = time.perf_counter()

@@ -49,6 +49,9 @@ def test_a_peer_that_never_becomes_ready_keeps_the_swarm_on_the_ground(tmp_path)
     proc, summary, reports, out = _fly(tmp_path, ready_after_s=60.0, duration_s=5.0, peer_wait_s=4.0)
     assert proc.returncode == 1 and not summary["passed"]
     assert any("companion Q1 exited with code 1" in f for f in summary["failures"]), summary["failures"]
+    # the failure carries the companion's last log line: why it exited, without opening the log
+    assert any("exited with code 1 (" in f and "companion_Q1.log" in f for f in summary["failures"]), \
+        summary["failures"]
     line = reports["Q1"]["events"][-1]["reason"]
     assert line.startswith("peers Q2 not heard or not ready to fly within 4 s: refusing to take off"), line
     assert "refusing to take off" in (out / "companion_Q1.log").read_text()
