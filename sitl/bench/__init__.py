@@ -59,7 +59,8 @@ def run_bench(quick: bool = False, parts: str = "abcde", out_path: Path | None =
         return {**bench_full_stack(quick, tmp), "per_process": bench_per_process(quick, tmp)}
 
     def realtime(tmp):
-        return {**bench_realtime(quick, tmp), "free_running": bench_free_running(quick, tmp)}
+        return {**bench_realtime(quick, tmp), "free_running": bench_free_running(quick, tmp),
+                "free_running_32": None if quick else bench_free_running(quick, tmp, grid=32)}
 
     def memory(tmp):
         from sitl.bench.memory import runner_memory_per_vehicle_hour

@@ -61,13 +61,14 @@ def table(result: dict):
         if "largest_count_holding_100hz_hosted" in d:
             t.add_row("(d) largest count holding 100 Hz, K per process",
                       str(d["largest_count_holding_100hz_hosted"]), ">= 32")
-        fr = d.get("free_running")
-        if fr and "error" in fr:
-            t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process", fr["error"][:60], "passes")
-        elif fr:
-            t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process: passed, failsafes, "
-                      f"max setpoint gap", f"{fr['passed']}, {fr['failsafes']}, {f(fr['max_setpoint_gap_s'], '{:.3f}')} s",
-                      f"True, 0, < {fr['half_loss_timeout_s']:g} s")
+        for fr, want in ((d.get("free_running"), "True"), (d.get("free_running_32"), "-")):
+            if fr and "error" in fr:
+                t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process", fr["error"][:60], "passes")
+            elif fr:
+                t.add_row(f"(d) {fr['vehicles']} vehicles at --speed 1, one per process: passed, failsafes, "
+                          f"max setpoint gap",
+                          f"{fr['passed']}, {fr['failsafes']}, {f(fr['max_setpoint_gap_s'], '{:.3f}')} s",
+                          f"{want}, 0, < {fr['half_loss_timeout_s']:g} s")
     e = result.get("e_memory")
     if e:
         t.add_row("(e) companion peak RSS, max", f(e["companion_peak_rss_mb_max"], "{:.1f} MB"), "<= 60 MB")
