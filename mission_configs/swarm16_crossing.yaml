@@ -49,3 +49,7 @@ success:
   goal_tolerance_m: 0.5
   min_pair_distance_m: 6.0       # 0.6 d
   max_tilt_deg: 60.0
+# 16 vehicles: companions listen on 14600 + i, past the ground-station port 14550 (with
+# PX4's 14540 + i, vehicle 10's companion would get every ground-station link)
+sitl:
+  offboard_port_base: 14600

@@ -96,3 +96,7 @@ success:
   goal_tolerance_m: 0.5
   min_pair_distance_m: 6.0       # 0.6 d, as swarm16_crossing
   max_tilt_deg: 60.0
+# 64 vehicles: companions listen on 14700 + i, past the ground-station port 14550 and the
+# SITL's own ports 14580 + i (PX4's 14540 + i would collide with both)
+sitl:
+  offboard_port_base: 14700

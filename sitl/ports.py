@@ -31,6 +31,29 @@ def check_free(ports) -> None:
             s.close()
 
 
+def port_plan_problem(n: int, offboard: int, local: int, gcs: tuple[int, int] | None,
+                      from_port_base: bool = False) -> str | None:
+    """Why the UDP ports of an ``n``-vehicle run collide, naming the mission fields, or
+    None: the companions listen on offboard + i, the SITL sends from local + i and, with
+    ``gcs`` = (gcs_port_base, gcs_remote_port), from gcs_port_base + i to the one
+    ground-station port. ``from_port_base``: offboard and local came from --port-base."""
+    comp = range(offboard, offboard + n)
+    where = "--port-base" if from_port_base else "sitl.offboard_port_base"
+    if gcs is not None and gcs[1] in comp:
+        return (f"sitl.gcs_remote_port: {gcs[1]} is vehicle {gcs[1] - offboard}'s companion port "
+                f"({where} {offboard} + {gcs[1] - offboard}): every vehicle's ground-station link would "
+                f"reach that companion; expected {where} above {gcs[1]} or at most {gcs[1] - n} for "
+                f"{n} vehicles, or sitl.gcs_link: false")
+    for name, base in (("sitl.local_port_base", local),) + ((("sitl.gcs_port_base", gcs[0]),) if gcs else ()):
+        if from_port_base and name == "sitl.local_port_base":
+            continue  # --port-base puts them past the companions' ports
+        if base < offboard + n and offboard < base + n:
+            return (f"{name}: {base}-{base + n - 1} (the SITL's ports) overlaps the companions' ports "
+                    f"{offboard}-{offboard + n - 1} ({where} {offboard}, {n} vehicles); expected "
+                    f"{name} of at least {offboard + n} or at most {offboard - n}")
+    return None
+
+
 ZENOH_PORT_OFFSET = 20  # with --port-base P, vehicle i's Zenoh peer listens on P + 20 + i (TCP)
 
 

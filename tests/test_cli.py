@@ -160,3 +160,18 @@ def test_plot_without_matplotlib_names_the_extra(tmp_path, monkeypatch, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install -e '.[plot]'" in err
+
+
+@pytest.mark.process
+def test_a_swarm_on_px4s_default_ports_is_refused_in_one_line(tmp_path):
+    """Vehicle 10 of a swarm on 14540 + i would listen on 14550, where every vehicle's
+    ground-station link sends: refused before anything starts, naming the field."""
+    d = yaml.safe_load((MISSIONS / "swarm16_crossing.yaml").read_text())
+    del d["sitl"]  # PX4's 14540 + i
+    path = tmp_path / "px4_ports.yaml"
+    path.write_text(yaml.safe_dump(d))
+    r = quadswarm("run", path, "--out", tmp_path / "out", "--quiet", timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+    assert "sitl.gcs_remote_port: 14550 is vehicle 10's companion port" in r.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["passed"] is False

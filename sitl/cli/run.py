@@ -116,7 +116,7 @@ def main(args) -> int:
             from sitl.runner.inproc import run_inproc
             result = run_inproc(mission, recorder, progress)
         else:
-            from sitl.runner.mavlink_run import RunError, run_mavlink
+            from sitl.runner.mavlink_run import PortPlanError, RunError, run_mavlink
             lockstep = args.speed is None
             try:
                 result, counters = run_mavlink(mission, out / "mission.yaml", recorder,
@@ -128,7 +128,7 @@ def main(args) -> int:
                 print(f"quadswarm run: {exc}", file=sys.stderr)
                 write_json_atomic(out / "summary.json", {"mission": mission.spec.name, "passed": False,
                                                          "transport": args.transport, "failures": [str(exc)]})
-                return EXIT_BAD_INPUT if isinstance(exc, PortInUseError) else EXIT_FAILED
+                return EXIT_BAD_INPUT if isinstance(exc, (PortInUseError, PortPlanError)) else EXIT_FAILED
             from sitl.vehicle import kernels
             extra = {"clock": "lockstep" if lockstep else f"speed {args.speed:g}", "links": counters,
                      "end_action": getattr(result, "end_action", None),

@@ -18,7 +18,7 @@ import numpy as np
 
 from companion.model import displaced_point, displaced_point_velocity
 from sitl.mavlink.server import SitlServer
-from sitl.ports import ZENOH_PORT_OFFSET, check_free, local_port_offset
+from sitl.ports import ZENOH_PORT_OFFSET, check_free, local_port_offset, port_plan_problem
 from sitl.runner.companions import process_groups, spawn_companions
 from sitl.runner.end_action import await_end_action
 from sitl.runner.inproc import RunResult
@@ -35,6 +35,10 @@ ENGAGE_TIMEOUT_S = 30.0
 
 class RunError(RuntimeError):
     """A child failed or the vehicles never engaged: the run cannot go on."""
+
+
+class PortPlanError(RunError):
+    """The mission's ports collide (bad input): named before anything starts."""
 
 
 def _embedded_zenoh(mission) -> bool:
@@ -92,6 +96,11 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                        "--companions-per-process 1")
     off = spec.sitl.offboard_port_base if port_base is None else port_base
     loc = spec.sitl.local_port_base if port_base is None else port_base + local_port_offset(len(mission.vehicles))
+    clash = port_plan_problem(len(mission.vehicles), off, loc,
+                              (spec.sitl.gcs_port_base, spec.sitl.gcs_remote_port) if spec.sitl.gcs_link else None,
+                              port_base is not None)
+    if clash:
+        raise PortPlanError(f"{mission.source}: {clash}")
     key = None
     if spec.sitl.signing_key_file is not None:
         from companion.link.signing import SigningKeyError, load_key
@@ -131,11 +140,20 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
                                            lockstep, reports, zenoh_base, report_dir, busy,
                                            [su.autopilot for su in server.setups], _embedded_zenoh(mission),
                                            companion_module)
-        deadline = time.monotonic() + CONNECT_TIMEOUT_S
-        while not all(ep.companion_seen_wall for ep in server.endpoints):
+        # a host starts its K companions one after another: the wait is for progress, each
+        # next companion within CONNECT_TIMEOUT_S of the one before
+        deadline, seen = time.monotonic() + CONNECT_TIMEOUT_S, 0
+        while seen < len(server.endpoints):
             _check_children(procs, ids, log_dir=report_dir)
-            if time.monotonic() > deadline:
-                raise RunError(f"companions did not connect within {CONNECT_TIMEOUT_S:g} s")
+            now_seen = sum(1 for ep in server.endpoints if ep.companion_seen_wall)
+            if now_seen > seen:
+                deadline, seen = time.monotonic() + CONNECT_TIMEOUT_S, now_seen
+            if seen < len(server.endpoints) and time.monotonic() > deadline:
+                quiet = [vid for vid, ep in zip(ids, server.endpoints) if not ep.companion_seen_wall]
+                last = _last_line(report_dir, quiet[0])
+                raise RunError(f"companion{'s' if len(quiet) > 1 else ''} {', '.join(quiet[:8])}"
+                               f"{', ...' if len(quiet) > 8 else ''} did not connect within {CONNECT_TIMEOUT_S:g} s"
+                               + (f" ({quiet[0]}: {last})" if last else ""))
             server.serve_until(time.monotonic() + 0.05)
         deadline = time.monotonic() + ENGAGE_TIMEOUT_S
         while not all(ap.offboard for ap in server.autopilots):
