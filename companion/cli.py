@@ -23,6 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="autopilot profile: modes, thrust semantics, timeouts (default %(default)s)")
     p.add_argument("--set-guid-options", action="store_true",
                    help="ardupilot: set GUID_OPTIONS bit 3 so thrust is thrust (otherwise refuse to fly)")
+    p.add_argument("--target-system", type=int, default=0, metavar="N",
+                   help="the MAVLink system id of this vehicle's autopilot, where the link may carry "
+                        "others (default 0: the first autopilot heard)")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
                    help="give up if no autopilot heartbeat arrives within S seconds (default %(default)s)")
     p.add_argument("--state-source", choices=["auto", "odometry", "attitude+position"], default="auto",
@@ -76,7 +79,8 @@ def run(args) -> int:
                          args.set_guid_options, stop=lambda: bool(stopping),
                          heartbeat_timeout_s=args.heartbeat_timeout, zenoh_settings=settings,
                          lockstep=args.lockstep, report_path=args.report,
-                         state_source=args.state_source, busy_wait_s=args.busy_wait)
+                         state_source=args.state_source, busy_wait_s=args.busy_wait,
+                         target_system=args.target_system)
 
 
 def main(argv=None) -> int:

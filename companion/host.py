@@ -208,6 +208,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--vehicle", action="append", required=True, metavar="ID",
                    help="a vehicle to fly (repeatable; each with its --mavlink, in order)")
     p.add_argument("--mavlink", action="append", required=True, metavar="CONNECTION")
+    p.add_argument("--target-system", action="append", type=int, default=None, metavar="N",
+                   help="each vehicle's autopilot system id, in --vehicle order (default: the first heard)")
     p.add_argument("--autopilot", choices=["px4", "ardupilot"], default="px4")
     p.add_argument("--set-guid-options", action="store_true")
     p.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S")
@@ -236,6 +238,11 @@ def main(argv=None) -> int:
         print(f"--vehicle and --mavlink: {len(args.vehicle)} vehicles but {len(args.mavlink)} "
               f"connections; give one --mavlink per --vehicle", file=sys.stderr)
         return EXIT_BAD_INPUT
+    targets = args.target_system or [0] * len(args.vehicle)
+    if len(targets) != len(args.vehicle):
+        print(f"--target-system: {len(targets)} given for {len(args.vehicle)} vehicles; give one per "
+              f"--vehicle, or none", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         mission = load_mission(args.mission)
         for vid in args.vehicle:
@@ -261,11 +268,11 @@ def main(argv=None) -> int:
     meter = None if args.lockstep else LoadMeter()
     hosted, codes = [], {}
     try:
-        for vid, conn in zip(args.vehicle, args.mavlink):
+        for vid, conn, target in zip(args.vehicle, args.mavlink, targets):
             CURRENT[0] = vid
             comp = build_companion(mission, vid, conn, 57600, args.autopilot, args.set_guid_options,
                                    None if bus is None else (lambda table, vid=vid: bus.join(vid, table)),
-                                   args.lockstep, "auto", 0.0, None, None, meter)
+                                   args.lockstep, "auto", 0.0, None, None, meter, target)
             if isinstance(comp, int):
                 codes[vid] = comp
                 continue
@@ -282,7 +289,18 @@ def main(argv=None) -> int:
             bus.serve, host.wake_fd, host.on_wake = host.serve, bus.wake_r, bus.drain_wake
             host.blocked = bus.blocked
         gc.freeze()
-        host.run(args.heartbeat_timeout)
+        import os as _os
+        if _os.environ.get("QS_PROFILE"):
+            import cProfile
+            pr = cProfile.Profile()
+            pr.enable()
+            try:
+                host.run(args.heartbeat_timeout)
+            finally:
+                pr.disable()
+                pr.dump_stats(_os.environ["QS_PROFILE"] + f".{_os.getpid()}")
+        else:
+            host.run(args.heartbeat_timeout)
     finally:
         for h in hosted:
             CURRENT[0] = h.vid

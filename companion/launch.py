@@ -22,7 +22,7 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
                   profile: str = "px4", set_thrust_option: bool = False, stop=None,
                   heartbeat_timeout_s: float = 10.0, zenoh_settings=None, lockstep: bool = False,
                   report_path=None, state_source: str = "auto", busy_wait_s: float = 0.0,
-                  signing_key_file=None, lockstep_wait: bool | None = None) -> int:
+                  signing_key_file=None, lockstep_wait: bool | None = None, target_system: int = 0) -> int:
     """Fly ``vehicle_id`` of the mission through ``connection``; the exit code.
 
     ``signing_key_file`` and ``lockstep_wait`` default to what the mission's
@@ -33,7 +33,8 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
         return ZenohPeers(mission.flight.swarm, vehicle_id, zenoh_settings, table)
     comp = build_companion(mission, vehicle_id, connection, baud, profile, set_thrust_option,
                            source if zenoh_settings is not None else None, lockstep, state_source,
-                           busy_wait_s, signing_key_file, lockstep_wait, None if lockstep else LoadMeter())
+                           busy_wait_s, signing_key_file, lockstep_wait, None if lockstep else LoadMeter(),
+                           target_system)
     if isinstance(comp, int):
         return comp
     gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
@@ -47,7 +48,8 @@ def run_companion(mission, vehicle_id: str, connection: str, baud: int = 57600,
 
 
 def build_companion(mission, vehicle_id, connection, baud, profile, set_thrust_option, peer_source,
-                    lockstep, state_source, busy_wait_s, signing_key_file, lockstep_wait, meter):
+                    lockstep, state_source, busy_wait_s, signing_key_file, lockstep_wait, meter,
+                    target_system: int = 0):
     """The link (signed where asked), the peers over ``peer_source(table)`` (None: no peers)
     and the Companion, with an overload governor on ``meter`` (None: never degrade, as in
     lockstep); or the exit code of what failed, logged."""
@@ -55,7 +57,7 @@ def build_companion(mission, vehicle_id, connection, baud, profile, set_thrust_o
     key_file = sim.signing_key_file if signing_key_file is None else signing_key_file
     try:
         link = MavlinkLink(connection, baud=baud, system_id=mission.vehicle(vehicle_id).index + 1,
-                           busy_wait_s=busy_wait_s)
+                           busy_wait_s=busy_wait_s, target_system=target_system)
     except LinkError as exc:
         log.error("%s", exc)
         return EXIT_LINK

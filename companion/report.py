@@ -19,7 +19,7 @@ def companion_report(comp, companions_in_process: int = 1) -> dict:
             "origin": None if comp.origins is None or comp.origins.origin is None else {
                 "source": comp.origins.origin.source, "swarm_offset_m": comp.frame.offset.tolist()},
             **mem, "companions_in_process": companions_in_process,
-            "mavlink": {"rx_messages": st.rx_messages, "rx_bad": st.rx_bad,
+            "mavlink": {"rx_messages": st.rx_messages, "rx_bad": st.rx_bad, "rx_other_system": st.rx_other_system,
                         "tx_setpoints": st.tx_setpoints, "tx_commands": st.tx_commands},
             "peers": None if comp.peers is None else comp.peers.report(),
             "overload": None if comp.governor is None else comp.governor.report(),

@@ -21,6 +21,8 @@ def check_free(ports) -> None:
     that cannot be bound on loopback now."""
     for port, kind, what in ports:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM if kind == "udp" else socket.SOCK_STREAM)
+        if kind != "udp":  # as a listener binds (Zenoh's does): a closed run's TIME_WAIT is no owner
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
             s.bind(("127.0.0.1", port))
         except OSError as exc:

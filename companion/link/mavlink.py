@@ -29,6 +29,7 @@ class LinkError(RuntimeError):
 class LinkStats:
     rx_messages: int = 0
     rx_bad: int = 0
+    rx_other_system: int = 0  # messages of other MAVLink systems than the autopilot, dropped
     tx_setpoints: int = 0
     tx_commands: int = 0
     by_type: dict = field(default_factory=dict)
@@ -36,7 +37,11 @@ class LinkStats:
 
 class MavlinkLink:
     def __init__(self, connection: str, baud: int = 57600, system_id: int = 1,
-                 component_id: int = COMPANION_COMPONENT, busy_wait_s: float = 0.0):
+                 component_id: int = COMPANION_COMPONENT, busy_wait_s: float = 0.0, target_system: int = 0):
+        """``target_system``: the MAVLink system id of this companion's autopilot; 0 takes the
+        first autopilot heard (one autopilot per link). Where a link carries several
+        (a radio mesh, a router, ports shared by mistake), name it: the others' messages
+        then neither pin the link nor count as its autopilot's."""
         self.busy_wait_s = max(0.0, float(busy_wait_s))
         try:
             self.conn = mavutil.mavlink_connection(connection, baud=baud, source_system=system_id,
@@ -50,7 +55,7 @@ class MavlinkLink:
         self._write = self.conn.write
         self.conn.write = self._write_or_hold
         self.stats = LinkStats()
-        self.target_system = 0
+        self.target_system = int(target_system)
         self.target_component = 0
         self.last_heard_wall: float | None = None  # anything from the autopilot, once found
         self.heartbeat = None
@@ -173,6 +178,9 @@ class MavlinkLink:
                 self.target_component = msg.get_srcComponent()
                 self.last_heard_wall = time.monotonic()
                 self.heartbeat = msg
+        if self.target_system and msg.get_srcSystem() != self.target_system:
+            self.stats.rx_other_system += 1  # another vehicle's: never taken for this one's
+            return None
         return msg
 
     def wait_heartbeat(self, deadline_s: float):

@@ -99,7 +99,7 @@ class PeerExchange:
         if self.lockstep and not share:  # peers publish at the same steps: nothing to wait for
             self.source.pump(s.time_s)
         elif self.lockstep and self.wait_in_lockstep:  # use the peers' states of this same step
-            if not self.source.wait(lambda: len(table.missing_states(time_us, table.alive)), s.time_s,
+            if not self.source.wait(lambda: table.missing_count(time_us, table.alive), s.time_s,
                                     self.timeout_s):
                 self.wait_timeouts += 1
                 log.warning("lockstep: no state of %s for t=%.3f s within %g s wall (count %d)",

@@ -85,6 +85,7 @@ class PeerTable:
     dropped: dict[str, int] = field(default_factory=dict)
     events: list = field(default_factory=list)  # (kind, peer id) for the log
     _status: dict = field(default_factory=dict)  # last status reported per peer
+    _unix_now: tuple = (None, None, None, 0)  # (now, clock intercept, slope): its UNIX µs, memoised
 
     def note_dropped(self, reason: str) -> None:
         """Count a sample dropped for ``reason`` (the report's ``dropped``)."""
@@ -126,8 +127,18 @@ class PeerTable:
         clock = self.clock
         if state.time_base != UNIX or clock is None or not clock.known:
             return now
-        lag_us = clock.to_unix_us(int(round(now * 1e6))) - state.time_us
+        lag_us = self._unix_us_of(now) - state.time_us
         return now if lag_us <= 0 else now - lag_us * 1e-6
+
+    def _unix_us_of(self, now: float) -> int:
+        """``clock.to_unix_us`` of own time ``now`` (s), once per instant and clock fit:
+        every peer's sample of one step is mapped with the same figure."""
+        clock = self.clock
+        n, intercept, slope, unix_us = self._unix_now
+        if n != now or intercept != clock.intercept or slope != clock.slope:
+            unix_us = clock.to_unix_us(int(round(now * 1e6)))
+            self._unix_now = (now, clock.intercept, clock.slope, unix_us)
+        return unix_us
 
     def avoidance_set(self, now: float, d: float):
         """(positions (k, 3), radii (k,), ids, velocities (k, 3)) of the peers to avoid now."""
@@ -153,15 +164,29 @@ class PeerTable:
 
     def note_status_changes(self, now: float) -> None:
         """Log (in ``events``) each peer's change between fresh, stale and lost."""
-        for pid in sorted(self.peers):
-            status = self.status(pid, now)
-            if self._status.get(pid, "fresh") != status:
-                self.events.append((status, pid))
-            self._status[pid] = status
+        stale, lost, last = self.stale_after_s, self.lost_after_s, self._status
+        changed = []
+        for pid, rec in self.peers.items():  # self.status, inline: every peer, every step
+            age = now - rec.received_at
+            status = "lost" if age > lost else ("fresh" if age <= stale else "stale")
+            if last.get(pid, "fresh") != status:
+                changed.append((pid, status))
+            last[pid] = status
+        self.events.extend((status, pid) for pid, status in sorted(changed))
 
     def missing_states(self, time_us: int, ids) -> list[str]:
         """Those of ``ids`` with no sample of own autopilot time ``time_us`` or later yet
         (lockstep: one clock, so a peer's autopilot stamp is comparable too)."""
+        behind = self._behind(time_us)
+        return sorted(pid for pid in ids if pid not in self.peers or behind(self.peers[pid]))
+
+    def missing_count(self, time_us: int, ids) -> int:
+        """``len(missing_states(time_us, ids))``, unsorted: a lockstep wait asks it often."""
+        behind, peers = self._behind(time_us), self.peers
+        return sum(1 for pid in ids if pid not in peers or behind(peers[pid]))
+
+    def _behind(self, time_us: int):
+        """Whether a record has no sample of own autopilot time ``time_us`` or later."""
         clock = self.clock
         unix_us = clock.to_unix_us(time_us) if clock is not None and clock.known else None
 
@@ -172,4 +197,4 @@ class PeerTable:
             if unix_us is not None:
                 return st.time_us < unix_us
             return rec.received_at < time_us * 1e-6 - 5e-7  # arrival, to the microsecond
-        return sorted(pid for pid in ids if pid not in self.peers or behind(self.peers[pid]))
+        return behind

@@ -53,8 +53,9 @@ def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, ze
     for g, members in enumerate(groups):
         hosted = len(members) > 1
         cmd = [sys.executable, "-m", "companion.host" if hosted else module, "--mission", str(mission_file)]
-        for i in members:
-            cmd += ["--vehicle", ids[i], "--mavlink", f"udpin:{spec.sitl.bind_address}:{ports[i]}"]
+        for i in members:  # the SITL's vehicle i is MAVLink system i + 1
+            cmd += ["--vehicle", ids[i], "--mavlink", f"udpin:{spec.sitl.bind_address}:{ports[i]}",
+                    "--target-system", str(i + 1)]
         if lockstep:
             cmd.append("--lockstep")
         autopilot = autopilots[members[0]]

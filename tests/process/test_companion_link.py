@@ -48,3 +48,35 @@ def test_messages_keep_the_address_of_their_own_datagram(garbage):
         link.close()
         autopilot.close()
         intruder.close()
+
+
+def _heartbeat_from(sysid):
+    ap = new_codec(sysid, mavlink.MAV_COMP_ID_AUTOPILOT1)
+    return mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4,
+                                             0x81, 6 << 16, mavlink.MAV_STATE_ACTIVE, 3).pack(ap)
+
+
+@pytest.mark.parametrize("target", [0, 1])
+def test_a_link_that_hears_two_autopilots_pins_the_one_named(target):
+    """Vehicle 2's heartbeat arrives first on a port both reach: without --target-system the
+    link takes it (the first autopilot heard); with the target named it waits for system 1."""
+    port = free_port_base()
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", target_system=target)
+    other, own = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    for s in (other, own):
+        s.bind(("127.0.0.1", 0))
+    try:
+        other.sendto(_heartbeat_from(2), ("127.0.0.1", port))
+        own.sendto(_heartbeat_from(1), ("127.0.0.1", port))
+        hb = link.wait_heartbeat(2.0)
+        want, sock = (2, other) if target == 0 else (1, own)
+        assert hb.get_srcSystem() == want and link.target_system == want
+        assert link.conn.clients == {sock.getsockname()}  # answers that autopilot only
+        ap = new_codec(3 - want, mavlink.MAV_COMP_ID_AUTOPILOT1)  # the other vehicle's state...
+        (own if want == 2 else other).sendto(mavlink.MAVLink_system_time_message(0, 1000).pack(ap),
+                                             ("127.0.0.1", port))
+        assert link.recv(0.5) is None and link.stats.rx_other_system >= 1  # ...is not this one's
+    finally:
+        link.close()
+        other.close()
+        own.close()
