@@ -174,8 +174,9 @@ class HostedPeers:
             # a co-hosted peer inside its own batch (an outer wait) publishes only once that returns:
             # never while the SITL is in lockstep (it waits for every answer), but once its clock
             # free-runs (the end action): that peer is a step behind, as a remote one would be
-            blocked = self.bus.blocked and self.bus.blocked & set(self.table.missing_states(time_us,
-                                                                                         self.table.alive))
+            blocked = self.bus.blocked  # usually empty: then no list of the missing to build
+            if blocked:
+                blocked = blocked & set(self.table.missing_states(time_us, self.table.alive))
             if blocked:
                 log.info("lockstep: %s a step behind inside this process's batch (the clock free-runs): "
                          "not waiting", sorted(blocked), extra={"once": "host free-runs"})

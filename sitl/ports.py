@@ -46,9 +46,10 @@ def port_plan_problem(n: int, offboard: int, local: int, gcs: tuple[int, int] | 
                 f"({where} {offboard} + {gcs[1] - offboard}): every vehicle's ground-station link would "
                 f"reach that companion; expected {where} above {gcs[1]} or at most {gcs[1] - n} for "
                 f"{n} vehicles, or sitl.gcs_link: false")
-    for name, base in (("sitl.local_port_base", local),) + ((("sitl.gcs_port_base", gcs[0]),) if gcs else ()):
-        if from_port_base and name == "sitl.local_port_base":
-            continue  # --port-base puts them past the companions' ports
+    sitl = [] if from_port_base else [("sitl.local_port_base", local)]  # --port-base: past them
+    if gcs is not None:
+        sitl.append(("sitl.gcs_port_base", gcs[0]))
+    for name, base in sitl:
         if base < offboard + n and offboard < base + n:
             return (f"{name}: {base}-{base + n - 1} (the SITL's ports) overlaps the companions' ports "
                     f"{offboard}-{offboard + n - 1} ({where} {offboard}, {n} vehicles); expected "

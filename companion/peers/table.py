@@ -157,18 +157,18 @@ class PeerTable:
         rec = self.peers.get(peer_id)
         if rec is None:
             return "unknown"
-        age = now - rec.received_at
+        return self._status_at(now - rec.received_at)
+
+    def _status_at(self, age: float) -> str:
         if age > self.lost_after_s:
             return "lost"
         return "fresh" if age <= self.stale_after_s else "stale"
 
     def note_status_changes(self, now: float) -> None:
         """Log (in ``events``) each peer's change between fresh, stale and lost."""
-        stale, lost, last = self.stale_after_s, self.lost_after_s, self._status
-        changed = []
-        for pid, rec in self.peers.items():  # self.status, inline: every peer, every step
-            age = now - rec.received_at
-            status = "lost" if age > lost else ("fresh" if age <= stale else "stale")
+        last, changed = self._status, []
+        for pid, rec in self.peers.items():  # unsorted: only the changes are sorted
+            status = self._status_at(now - rec.received_at)
             if last.get(pid, "fresh") != status:
                 changed.append((pid, status))
             last[pid] = status

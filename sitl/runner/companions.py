@@ -42,9 +42,10 @@ class VehicleHandle:
 
 
 def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, zenoh_base, log_dir,
-                     busy_wait_s, autopilots, embedded_zenoh: bool, module: str = "companion"):
+                     busy_wait_s, autopilots, embedded_zenoh: bool, module: str = "companion", sysids=None):
     """Start the companion processes; (the processes, one VehicleHandle per vehicle).
-    ``module``: the one-per-process entry point (a test may wrap it, e.g. to slow it)."""
+    ``module``: the one-per-process entry point (a test may wrap it, e.g. to slow it);
+    ``sysids``: each vehicle's autopilot system id, its companion's --target-system."""
     spec = mission.spec
     ids = mission.vehicle_ids
     if mission.flight.companion.control_step != "numpy":  # numba's cache warm before N companions start
@@ -53,9 +54,10 @@ def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, ze
     for g, members in enumerate(groups):
         hosted = len(members) > 1
         cmd = [sys.executable, "-m", "companion.host" if hosted else module, "--mission", str(mission_file)]
-        for i in members:  # the SITL's vehicle i is MAVLink system i + 1
-            cmd += ["--vehicle", ids[i], "--mavlink", f"udpin:{spec.sitl.bind_address}:{ports[i]}",
-                    "--target-system", str(i + 1)]
+        for i in members:
+            cmd += ["--vehicle", ids[i], "--mavlink", f"udpin:{spec.sitl.bind_address}:{ports[i]}"]
+            if sysids is not None:
+                cmd += ["--target-system", str(sysids[i])]
         if lockstep:
             cmd.append("--lockstep")
         autopilot = autopilots[members[0]]

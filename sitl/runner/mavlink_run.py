@@ -139,7 +139,7 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
         children, procs = spawn_companions(mission, mission_file, groups, [off + i for i in range(len(ids))],
                                            lockstep, reports, zenoh_base, report_dir, busy,
                                            [su.autopilot for su in server.setups], _embedded_zenoh(mission),
-                                           companion_module)
+                                           companion_module, [ep.sysid for ep in server.endpoints])
         # a host starts its K companions one after another: the wait is for progress, each
         # next companion within CONNECT_TIMEOUT_S of the one before
         deadline, seen = time.monotonic() + CONNECT_TIMEOUT_S, 0
