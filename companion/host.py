@@ -74,15 +74,22 @@ class Host:
                                                                f"{heartbeat_timeout_s:g} s", EXIT_LINK))
                 elif h.finishing_until is None:
                     self._guarded(h, lambda: h.comp.wall_events(self.stop))
-                    if h.comp.phase is Phase.DONE:
-                        h.finishing_until = time.monotonic() + 1.0
-                if h.finishing_until is not None and not h.comp.restoring(h.finishing_until):
-                    h.exit_code = h.comp.exit_code
-                if h.exit_code is not None and self.on_finished is not None:
-                    self._guarded(h, lambda: self.on_finished(h))  # its token goes, its report is there
+                self._settle(h)
             if self.busy_wait_s > 0 and self._poll(self.busy_wait_s):
                 continue
             self.serve(0.05)
+
+    def _settle(self, h: Hosted) -> None:
+        """A companion that is done finishes now: once nothing is left to restore, its exit
+        code is set and ``on_finished`` runs (its token goes, as a process's does when it
+        exits). Called after each of its batches too, not only from :meth:`run`: a
+        co-hosted peer's lockstep wait may be serving it, and that wait ends on the token."""
+        if h.finishing_until is None and h.comp.phase is Phase.DONE:
+            h.finishing_until = time.monotonic() + 1.0
+        if h.exit_code is None and h.finishing_until is not None and not h.comp.restoring(h.finishing_until):
+            h.exit_code = h.comp.exit_code
+        if h.exit_code is not None and self.on_finished is not None:
+            self._guarded(h, lambda: self.on_finished(h))  # its token goes, its report is there
 
     def _poll(self, for_s: float) -> bool:
         """Poll the links for up to ``for_s`` (a sleeping process wakes ~50 us late); True
@@ -111,6 +118,7 @@ class Host:
             h = self._by_fd[fd]
             if h.exit_code is None and h not in self.stack:
                 self._guarded(h, lambda: self._batch(h, h.comp.link.recv_batch(0.0)))
+                self._settle(h)
 
     on_wake = staticmethod(lambda: None)  # the bus drains its pipe (set by main)
 
@@ -289,18 +297,7 @@ def main(argv=None) -> int:
             bus.serve, host.wake_fd, host.on_wake = host.serve, bus.wake_r, bus.drain_wake
             host.blocked = bus.blocked
         gc.freeze()
-        import os as _os
-        if _os.environ.get("QS_PROFILE"):
-            import cProfile
-            pr = cProfile.Profile()
-            pr.enable()
-            try:
-                host.run(args.heartbeat_timeout)
-            finally:
-                pr.disable()
-                pr.dump_stats(_os.environ["QS_PROFILE"] + f".{_os.getpid()}")
-        else:
-            host.run(args.heartbeat_timeout)
+        host.run(args.heartbeat_timeout)
     finally:
         for h in hosted:
             CURRENT[0] = h.vid
