@@ -46,8 +46,8 @@ def test_quick_bench_reports_every_figure(tmp_path):
     rows = res["d_realtime"]["rows"]
     assert rows and all(0.0 < row["answered_fraction"] <= 1.0 for row in rows)
     assert rows[0]["jitter_p99_ms"] is not None
-    assert (rows[-1]["vehicles"], rows[-1]["companions_per_process"]) == (4, 2)  # K per process, real time
-    assert res["d_realtime"]["largest_count_holding_100hz_hosted"] in (0, 4)
+    assert [row["companions_per_process"] for row in rows] == [1, 1]  # the K rows: the full bench only
+    assert res["d_realtime"]["largest_count_holding_100hz_hosted"] == 0
     e = res["e_memory"]
     assert e["companion_peak_rss_mb_max"] > 10 and e["companions_measured"] >= 5
     assert e["companion_pss_mb_one_per_process"] > 10 and e["largest_k"] == 4

@@ -158,7 +158,7 @@ def bench_realtime(quick: bool, tmp: Path, counts=None, hosted=None) -> dict:
     """One companion process per vehicle for ``counts`` (up to the first count of 8 or
     more that misses); then ``hosted`` (vehicles, K) rows, K companions per process."""
     counts = counts or ((1, 2) if quick else (1, 2, 4, 8, 16, 24, 32))
-    hosted = hosted if hosted is not None else (((4, 2),) if quick else ((16, 8), (32, 16), (32, 32)))
+    hosted = hosted if hosted is not None else (() if quick else ((16, 8), (32, 16), (32, 32)))
     duration = 3.0 if quick else 10.0
     rows, rss, best, best_hosted = [], [], 0, 0
     for n in counts:

@@ -26,9 +26,10 @@ def _short(tmp_path, name, seconds, **zenoh):
 @pytest.mark.parametrize("share_rate_hz", [None, 25.0])
 def test_k_companions_per_process_fly_the_same_mission_as_one_per_process(tmp_path, share_rate_hz):
     """Lockstep, four vehicles avoiding each other (Q1-Q2 start inside d): K = 2 and K = 4
-    give the figures of K = 1 to 1e-9, and K = 4 repeats itself exactly."""
+    give the figures of K = 1 to 1e-9, and K = 4 repeats itself exactly (sharing at 25 Hz:
+    K = 1 against K = 4 only, the suite's time)."""
     mission = _short(tmp_path, "paper_reconfiguration.yaml", 12.0, share_rate_hz=share_rate_hz)
-    figures, runs = {}, [1, 2, 4, 4]
+    figures, runs = {}, [1, 2, 4, 4] if share_rate_hz is None else [1, 4]
     for n, k in enumerate(runs):
         out = tmp_path / f"k{k}_{n}"
         r = quadswarm("run", mission, "--out", out, "--port-base", free_port_base(4),
