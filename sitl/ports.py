@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import os
 import random
 import socket
 
@@ -71,17 +72,52 @@ def local_port_offset(vehicles: int) -> int:
     return max(40, vehicles)
 
 
+def gcs_port_offset(vehicles: int) -> int:
+    """With ``--port-base P`` (and no ``--gcs-port-base``) the ground-station links send from
+    P + this + i: past the SITL's own ports, so runs side by side never share them."""
+    return 2 * local_port_offset(vehicles)
+
+
+def gcs_port_base_for(port_base: int | None, vehicles: int, explicit: int | None = None) -> int | None:
+    """Where the ground-station links send from: ``explicit`` if given, else from ``port_base``
+    (:func:`gcs_port_offset`), else None (the mission's ``sitl.gcs_port_base``)."""
+    if explicit is not None or port_base is None:
+        return explicit
+    return port_base + gcs_port_offset(vehicles)
+
+
+PORT_RANGE = (20000, 60000)  # where free_port_base draws from
+
+
+def worker_port_range() -> tuple[int, int]:
+    """PORT_RANGE, or under pytest-xdist this worker's own slice of it (gw0, gw1, ... of
+    PYTEST_XDIST_WORKER_COUNT): tests side by side never draw the same base at once, also
+    where the ports are bound a second after they were found free."""
+    low, high = PORT_RANGE
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    try:
+        count, k = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")), int(worker[2:])
+    except ValueError:
+        return low, high
+    if not worker.startswith("gw") or count <= 1 or not 0 <= k < count:
+        return low, high
+    span = (high - low) // count
+    return low + k * span, low + (k + 1) * span
+
+
 def free_port_base(vehicles: int = 1) -> int:
     """A base for ``quadswarm run --port-base``: free loopback ports for each vehicle i
-    at base+i (MAVLink, UDP), base+20+i (Zenoh, TCP) and base+local_port_offset(n)+i (UDP)."""
-    local = local_port_offset(vehicles)
+    at base+i (MAVLink, UDP), base+20+i (Zenoh, TCP), base+local_port_offset(n)+i (UDP) and
+    base+gcs_port_offset(n)+i (UDP, the ground-station links)."""
+    local, gcs = local_port_offset(vehicles), gcs_port_offset(vehicles)
+    low, high = worker_port_range()
     for _ in range(200):
-        base = random.randrange(20000, 60000 - local - vehicles)
+        base = random.randrange(low, high - gcs - vehicles)
         socks = []
         try:
             for i in range(vehicles):
                 for p, kind in ((base + i, socket.SOCK_DGRAM), (base + ZENOH_PORT_OFFSET + i, socket.SOCK_STREAM),
-                                (base + local + i, socket.SOCK_DGRAM)):
+                                (base + local + i, socket.SOCK_DGRAM), (base + gcs + i, socket.SOCK_DGRAM)):
                     s = socket.socket(socket.AF_INET, kind)
                     socks.append(s)
                     s.bind(("127.0.0.1", p))

@@ -72,7 +72,7 @@ def pytest_runtest_protocol(item, nextitem):
         reports = runtestprotocol(item, nextitem=nextitem, log=False)
         for r in reports:
             if r.when == "call":
-                r.sections.append((f"realtime: run {attempt + 1} failed, rerun once", first))
+                r.sections.append((f"{RERUN_SECTION}{attempt + 1} failed, rerun once", first))
                 item.config.stash[_RERUNS][-1][2] = r.outcome
     for r in reports:
         hook.pytest_runtest_logreport(report=r)
@@ -80,17 +80,44 @@ def pytest_runtest_protocol(item, nextitem):
     return True
 
 
+RERUN_SECTION = "realtime: run "
+
+
+def pytest_runtest_logreport(report):
+    """Under pytest-xdist the reruns happen in the workers: the controller learns of them from
+    the reports' sections (which travel with the reports)."""
+    if report.when != "call":
+        return
+    for name, text in report.sections:
+        if name.startswith(RERUN_SECTION):
+            lines = text.strip().splitlines() or ["?"]
+            why = next((line[1:].strip() for line in lines if line.startswith("E ")), lines[-1])
+            _CONTROLLER_RERUNS.append([report.nodeid, why[:200], report.outcome])
+
+
+_CONTROLLER_RERUNS: list = []
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    reruns = config.stash.get(_RERUNS, [])
+    reruns = config.stash.get(_RERUNS, []) or _CONTROLLER_RERUNS
     if reruns:
         terminalreporter.section("realtime reruns")
         for nodeid, why, outcome in reruns:
             terminalreporter.write_line(f"{nodeid}: failed its first run ({why}); rerun once: {outcome}")
 
 
+# Fixtures that fly a run once and share it (session or module scope): under pytest-xdist
+# (-n N --dist loadgroup) the tests reading one stay on one worker, so it is flown once.
+SHARED_RUNS = ("reconfiguration_12s", "ardupilot_hop")
+
+
 def pytest_collection_modifyitems(config, items):
     """``extended`` tests run with --extended (or -m extended); each names the shorter test of the
-    default suite that holds its rule."""
+    default suite that holds its rule. Tests sharing a run are grouped for pytest-xdist."""
+    for item in items:
+        shared = [name for name in SHARED_RUNS if name in getattr(item, "fixturenames", ())]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))
     if config.getoption("--extended") or "extended" in (config.getoption("-m") or ""):
         return
     skip = pytest.mark.skip(reason="extended: a long demonstration, run with --extended")

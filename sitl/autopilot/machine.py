@@ -58,6 +58,9 @@ class Params:
     fail_act_delay_s: float = 5.0  # COM_FAIL_ACT_T: Hold this long before a failsafe's Land
     spoolup_time_s: float = 1.0  # COM_SPOOLUP_TIME: armed this long before a take-off may start
     takeoff_ramp_s: float = 3.0  # MPC_TKO_RAMP_T: the offboard take-off's velocity ramp
+    land_alt3_m: float = 1.0  # MPC_LAND_ALT3: below it (by the distance sensor SIH has) Land crawls
+    land_crawl_m_s: float = 0.3  # MPC_LAND_CRWL
+    land_detect_s: float = 1.0  # LNDMC_TRIG_TIME: the land detector's three stages, each a third of it
 
 
 @dataclass
@@ -161,6 +164,7 @@ class Autopilot(Px4Battery):
         self._target = np.array(position, float)
         if mode is Mode.TAKEOFF:
             self._target[2] = min(position[2], 0.0) - self.params.takeoff_alt_m
+            self.nav.take_off(position, self._target, self.landed, self.params.land_speed_m_s)  # PX4's trajectory
         self._say(mavlink.MAV_SEVERITY_INFO, f"Mode changed to {mode.label}{reason}", wire=False)
         return mavlink.MAV_RESULT_ACCEPTED
 
@@ -239,10 +243,14 @@ class Autopilot(Px4Battery):
         out = self.nav.update(self, t, np.asarray(position, float), landed)
         if out is not None:
             return out
-        if self.mode is Mode.TAKEOFF and position[2] <= self._target[2] + TAKEOFF_REACHED_M:
+        if self.mode is Mode.TAKEOFF and (self.nav.task == "takeoff"
+                                          or position[2] <= self._target[2] + TAKEOFF_REACHED_M):
+            goal = self._target.copy()
             self.set_mode(t, Mode.HOLD, position)
+            self._target = goal  # PX4: Loiter at the take-off's altitude
         if self.mode in (Mode.LAND, Mode.POSCTL, Mode.RTL) or self.nav.landing:  # Return's last stage: Land
-            if landed and self._landed_since is not None and t - self._landed_since >= p.disarm_after_land_s:
+            if landed and self._landed_since is not None \
+                    and t - self._landed_since >= p.disarm_after_land_s + p.land_detect_s:
                 self._say(mavlink.MAV_SEVERITY_INFO, "Landing detected")
                 self._disarm("Disarmed by landing")
                 if self.failsafe in ("offboard", "battery"):  # the failsafe clears: PX4 is back in the user's mode
@@ -250,7 +258,8 @@ class Autopilot(Px4Battery):
                     self.mode, self.failsafe = user, None
                 return Output("idle")
             target = np.array([self._target[0], self._target[1], position[2]])
-            return Output("position", target=target, climb_rate=-p.land_speed_m_s)
+            low = self.nav.home_or(position)[2] - position[2] <= p.land_alt3_m
+            return Output("position", target=target, climb_rate=-(p.land_crawl_m_s if low else p.land_speed_m_s))
         if self.mode is Mode.TAKEOFF:
             return Output("position", target=self._target, climb_rate=p.takeoff_speed_m_s)
         if landed and self._target[2] >= -ON_GROUND_TARGET_M:  # holding on the ground: stay idle-armed

@@ -1,8 +1,10 @@
 """The navigator of one vehicle, as PX4's Navigator (v1.15) and ArduCopter's auto modes fly:
 reposition (goto), Return (climb to the return altitude, fly home, land), the mission's
-progress and home. It flies smooth references (a point moving at most at the cruise speed,
-accelerating and braking within MPC_ACC_HOR, so it stops on its goal) through the autopilot's
-one entry to the position controller (``position_target``, :mod:`sitl.autopilot.setpoints`).
+progress and home. The px4 personality flies PX4's auto trajectory (jerk-limited, braking as
+PositionSmoothing does: :mod:`sitl.autopilot.trajectory`; a take-off with PX4's spool-up and
+ramp); ArduCopter's a point moving at most at the cruise speed, accelerating and braking within
+WPNAV_ACCEL. Both through the autopilot's one entry to the position controller
+(``position_target``, :mod:`sitl.autopilot.setpoints`).
 
 - Return (PX4 ``RTL::calculate_return_alt_from_cone_half_angle``): at a distance d from home,
   d <= NAV_ACC_RAD: 2 d; d <= RTL_MIN_DIST: d / tan(RTL_CONE_ANG), at least 2 NAV_ACC_RAD,
@@ -28,8 +30,10 @@ import numpy as np
 from companion.lib.mavlink.codec import mavlink as M
 from companion.lib.swarm_frame import Geodetic, geodetic_of, ned_of
 from sitl.autopilot.mission_progress import progress
+from sitl.autopilot.setpoints import RAMPUP
+from sitl.autopilot.trajectory import Leg, Trajectory
+from sitl.autopilot.types import Output
 
-SETTLED = 1e-3  # a reference this close to its goal, this slow, has arrived
 MAX_STEP_S = 0.1  # a reference moves at most this long per update (after a pause: no jump)
 
 
@@ -48,11 +52,13 @@ class NavParams:
     rtl_min_dist_m: float = 10.0  # RTL_MIN_DIST
     rtl_cone_ang_deg: float = 45.0  # RTL_CONE_ANG (0: no cone)
     first_item: int = 0  # the first item a mission flies (ArduPilot: 1, item 0 is home)
+    px4_trajectory: bool = True  # PX4's auto trajectory and take-off (ArduCopter: the reference below)
 
 
 # WPNAV_RADIUS 200 cm, WPNAV_SPEED 1000, WPNAV_SPEED_UP 250, WPNAV_SPEED_DN 150 cm/s, WPNAV_ACCEL
 # 250 cm/s^2, RTL_ALT 1500 cm; RTL_CONE_SLOPE 3 as a cone of atan(1/3) everywhere
-ARDUCOPTER_NAV = NavParams(2.0, 10.0, 2.5, 1.5, 2.5, 2.5, 15.0, 15.0, math.inf, math.degrees(math.atan(1 / 3)), 1)
+ARDUCOPTER_NAV = NavParams(2.0, 10.0, 2.5, 1.5, 2.5, 2.5, 15.0, 15.0, math.inf, math.degrees(math.atan(1 / 3)), 1,
+                        False)
 
 
 @dataclass(frozen=True)
@@ -66,49 +72,6 @@ class NavItem:
     position: np.ndarray
     params: tuple = (0.0, 0.0, 0.0, 0.0)
     height: float | None = None
-
-
-def approach(p, v, goal, vmax: float, acc: float, dt: float):
-    """One step of a reference (p, v) towards ``goal``: speed at most ``vmax`` and what still
-    stops on the goal within ``acc``; its velocity changes at most ``acc`` dt."""
-    d = goal - p
-    dist = float(np.linalg.norm(d))
-    want = np.zeros_like(v) if dist < 1e-9 else d / dist * min(vmax, math.sqrt(2 * acc * dist), dist / dt)
-    dv = want - v
-    n = float(np.linalg.norm(dv))
-    if n > acc * dt:
-        dv *= acc * dt / n
-    v = v + dv
-    return p + v * dt, v
-
-
-@dataclass
-class Leg:
-    """A smooth reference (p, v NED) to ``goal``: horizontal and vertical limits apart."""
-
-    p: np.ndarray
-    v: np.ndarray
-    goal: np.ndarray
-    speed: float
-    up: float
-    down: float
-    acc_h: float
-    acc_z: float
-
-    a: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the acceleration of the last step
-
-    def step(self, dt: float) -> None:
-        if dt <= 0:
-            return
-        v0 = self.v.copy()
-        self.p[:2], self.v[:2] = approach(self.p[:2], self.v[:2], self.goal[:2], self.speed, self.acc_h, dt)
-        vmax = self.up if self.goal[2] < self.p[2] else self.down
-        self.p[2:], self.v[2:] = approach(self.p[2:], self.v[2:], self.goal[2:], vmax, self.acc_z, dt)
-        self.a = (self.v - v0) / dt
-
-    @property
-    def arrived(self) -> bool:
-        return bool(np.linalg.norm(self.goal - self.p) < SETTLED and np.linalg.norm(self.v) < SETTLED)
 
 
 @dataclass
@@ -172,11 +135,24 @@ class Navigator:
         else:
             self.stop()
 
-    def _leg(self, position, goal, start=None) -> None:
+    def _leg(self, position, goal, start=None, v0=None) -> None:
         prm = self.params
-        p, v = (np.array(position, float), np.zeros(3)) if start is None else (start.p.copy(), start.v.copy())
+        p, v = (np.array(position, float), np.zeros(3) if v0 is None else np.array(v0, float)) \
+            if start is None else (start.p.copy(), start.v.copy())
         self.leg = Leg(p, v, np.array(goal, float), self.speed or prm.cruise_m_s, self.climb or prm.up_m_s,
-                       self.descent or prm.down_m_s, prm.acc_hor_m_s2, prm.acc_z_m_s2)
+                       self.descent or prm.down_m_s, prm.acc_hor_m_s2, prm.acc_z_m_s2, prev=p.copy(),
+                       accept=prm.acc_rad_m)
+        if prm.px4_trajectory:  # PX4's trajectory carries on from the last one's state
+            self.leg.traj = Trajectory(p, v, None if start is None else start.a)
+            if self.stage == "takeoff" or self.task == "takeoff":
+                self.leg.takeoff_from = float(self.home_or(position)[2])
+
+    def take_off(self, position, goal, landed: bool, land_speed: float) -> None:
+        """PX4's Takeoff mode: the trajectory from the ground's state (Hold on the ground
+        flies a descent at MPC_LAND_SPEED, as PX4 v1.15's trajectory_setpoint shows) up to ``goal``."""
+        self.stop()
+        self.task = "takeoff"
+        self._leg(position, goal, v0=[0.0, 0.0, land_speed] if landed else None)
 
     def goto(self, position, goal, yaw: float | None = None) -> None:
         """DO_REPOSITION: fly to ``goal`` (NED) and hold there."""
@@ -243,17 +219,44 @@ class Navigator:
             if self.task == "mission" and self.landing and landed and self.reached < self.current:
                 self.reached, self.finished = self.current, True  # NAV_LAND: reached on touchdown
             return None
+        if self.task == "takeoff" and self.leg.arrived:
+            return None  # the autopilot's Takeoff is over: it holds at the goal
         if self.task == "rtl":
             self._rtl_stage(ap, position)
         elif self.task == "mission":
             progress(self, ap, t, position, landed)
         if self.landing or self.leg is None:
             return None
-        self.leg.step(dt)
+        if self.leg.takeoff_from is not None:
+            return self._take_off_step(ap, t, dt, position, landed)
+        self.leg.step(dt, position)
         return ap.position_target(self.leg.p, self.leg.v, yaw=self.yaw, a_ned=self.leg.a)
 
+    def _take_off_step(self, ap, t: float, dt: float, position, landed: bool):
+        """PX4's TakeoffHandling on an auto take-off: no thrust until spooled up (COM_SPOOLUP_TIME),
+        then the upward limit ramps over MPC_TKO_RAMP_T; the trajectory waits for the ramp."""
+        prm = ap.params
+        want = self.leg.goal[2] < position[2] - 0.3  # PX4: the unsmoothed climb is above 0.3 m/s
+        state = ap._takeoff.update(t, ap.armed, landed, want, prm.spoolup_time_s, prm.takeoff_ramp_s)
+        if state < RAMPUP:
+            return Output("idle")
+        self.leg.step(dt, position)
+        a = self.leg.a.copy()
+        if state == RAMPUP:
+            a[2] = math.nan  # the ramp is not amended by a feed-forward
+        return ap.position_target(self.leg.p, self.leg.v, yaw=self.yaw, a_ned=a,
+                                  takeoff_ramp=ap._takeoff.progress if state == RAMPUP else None)
+
+    def _stage_done(self, position) -> bool:
+        """PX4: the vehicle within NAV_ACC_RAD and NAV_MC_ALT_RAD of the stage's goal; ArduCopter's
+        reference at it."""
+        leg = self.leg
+        if leg.traj is None:
+            return leg.arrived
+        return bool(np.linalg.norm(position[:2] - leg.goal[:2]) <= leg.accept and abs(position[2] - leg.goal[2]) <= 0.8)
+
     def _rtl_stage(self, ap, position) -> None:
-        while self.leg is not None and self.leg.arrived and not self.landing:  # stages already done pass
+        while self.leg is not None and self._stage_done(position) and not self.landing:  # stages already done pass
             self._rtl_next(ap, position)
 
     def _rtl_next(self, ap, position) -> None:

@@ -33,8 +33,9 @@ def add_parser(sub) -> None:
                        help="mavlink: free-running clock at N times real time instead of lockstep")
     run.add_argument("--port-base", type=int, default=None, metavar="PORT",
                      help="mavlink: companions listen on PORT+i, the SITL sends from PORT+L+i with "
-                          "L = max(40, vehicles), Zenoh peers listen on PORT+20+i (TCP) (default: "
-                          "the mission's sitl and zenoh sections: 14540 / 14580 / 7450)")
+                          "L = max(40, vehicles) and its ground-station links from PORT+2L+i, Zenoh peers "
+                          "listen on PORT+20+i (TCP) (default: the mission's sitl and zenoh sections: "
+                          "14540 / 14580 / 18570 / 7450)")
     run.add_argument("--companions-per-process", type=int, default=1, metavar="K",
                      help="mavlink: K companions in each companion process, for simulation (one "
                           "Zenoh session per process; each companion keeps its own MAVLink link, "

@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
                            "else px4; a vehicle's own sitl.vehicles entry wins)")
     sitl.add_argument("--gcs-port-base", type=int, default=None, metavar="PORT",
                       help="ground-station links send from PORT+i to the mission's sitl.gcs_remote_port "
-                           "(default: sitl.gcs_port_base, 18570, like PX4 SITL)")
+                           "(default: with --port-base P, P+2*max(40, vehicles)+i; else sitl.gcs_port_base, "
+                           "18570, like PX4 SITL)")
     sitl.add_argument("--port-base", type=int, default=None, metavar="PORT",
                       help="offboard ports PORT+i, sending from PORT+max(40, vehicles)+i "
                            "(default: the mission's sitl section, 14540 / 14580)")
@@ -54,7 +55,7 @@ def add_parser(sub) -> None:
 def main(args) -> int:
     from sitl.mavlink.server import SitlServer
     from sitl.mission import MissionError, load_mission
-    from sitl.ports import PortInUseError, local_port_offset
+    from sitl.ports import PortInUseError, gcs_port_base_for, local_port_offset
 
     try:
         mission = load_mission(args.mission)
@@ -72,7 +73,8 @@ def main(args) -> int:
                             offboard_port_base=args.port_base,
                             local_port_base=None if args.port_base is None else
                             args.port_base + local_port_offset(len(mission.vehicles)),
-                            signing_key=key, autopilot=args.autopilot, gcs_port_base=args.gcs_port_base,
+                            signing_key=key, autopilot=args.autopilot,
+                            gcs_port_base=gcs_port_base_for(args.port_base, len(mission.vehicles), args.gcs_port_base),
                             serial=args.serial)
     except MissionError as exc:
         return bad(str(exc))

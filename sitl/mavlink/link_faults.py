@@ -12,6 +12,16 @@ from __future__ import annotations
 import heapq
 
 LINK_FAULT_TYPES = ("link_blackout", "packet_loss", "latency")
+TX, RX, URGENT = 0, 1, 2  # the directions of a frame, for its packet-loss stream
+
+
+def frame_msgid(frame: bytes) -> int:
+    """The message id of a packed MAVLink 2 (0xFD) or 1 (0xFE) frame; -1 if neither."""
+    if len(frame) >= 10 and frame[0] == 0xFD:
+        return frame[7] | frame[8] << 8 | frame[9] << 16
+    if len(frame) >= 6 and frame[0] == 0xFE:
+        return frame[5]
+    return -1
 
 
 class DelayLine:
@@ -52,15 +62,15 @@ class FaultyLink:
         self._out = [DelayLine(1e-9) for _ in range(n)]  # (frame, stamp)
         self._in = [DelayLine(1e-9) for _ in range(n)]  # messages
 
-    def _lost(self, ep, counter: str) -> bool:
-        if not self.schedule.link_down(self.mission_now(), ep.index):
+    def _lost(self, ep, counter: str, stream: tuple) -> bool:
+        if not self.schedule.link_down(self.mission_now(), ep.index, stream):
             return False
         setattr(ep.counters, counter, getattr(ep.counters, counter) + 1)
         self.gate.excuse(ep.index)
         return True
 
     def send(self, transport, ep, frame: bytes, stamp) -> None:
-        if self._lost(ep, "tx_lost_fault"):
+        if self._lost(ep, "tx_lost_fault", (TX, frame_msgid(frame))):
             return
         delay = self.schedule.delay(self.mission_now(), ep.index)
         if delay > 0:  # sent at the first tick after t + delay
@@ -69,7 +79,7 @@ class FaultyLink:
             transport.transmit(ep, frame, stamp)
 
     def receive(self, transport, ep, addr, msgs: list) -> None:
-        if self._lost(ep, "rx_lost_fault"):
+        if self._lost(ep, "rx_lost_fault", (RX, msgs[0].get_msgId() if msgs else -1)):
             return
         good = transport.accept(ep, addr, msgs)
         delay = self.schedule.delay(self.mission_now(), ep.index)
@@ -82,7 +92,7 @@ class FaultyLink:
                 transport.deliver(ep, msg)
 
     def send_now_allowed(self, ep) -> bool:
-        return not self.schedule.link_down(self.mission_now(), ep.index)
+        return not self.schedule.link_down(self.mission_now(), ep.index, (URGENT,))
 
     def release(self, transport) -> None:
         t = self.now()

@@ -14,7 +14,7 @@ import time
 
 from companion.lib.mavlink.signing import SigningKeyError, load_key
 from sitl.mavlink.server import SitlServer
-from sitl.ports import ZENOH_PORT_OFFSET, check_free, local_port_offset, port_plan_problem
+from sitl.ports import ZENOH_PORT_OFFSET, check_free, gcs_port_base_for, local_port_offset, port_plan_problem
 from sitl.runner.companions import process_groups, spawn_companions
 from sitl.runner.inproc import RunResult
 from sitl.runner.mavlink_flight import Flight, RunError, check_children, last_line
@@ -70,9 +70,10 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
 class _Plan:
     """Where the run's processes listen and how the SITL waits: checked before anything starts."""
 
-    def __init__(self, groups, offboard_base, local_base, zenoh_base, signing_key, busy_wait_s):
+    def __init__(self, groups, offboard_base, local_base, zenoh_base, signing_key, busy_wait_s, gcs_base=None):
         self.groups, self.signing_key, self.busy_wait_s = groups, signing_key, busy_wait_s
         self.offboard_base, self.local_base, self.zenoh_base = offboard_base, local_base, zenoh_base
+        self.gcs_base = gcs_base  # None: the mission's sitl.gcs_port_base
 
     @classmethod
     def of(cls, mission, port_base, companions_per_process: int, lockstep: bool) -> _Plan:
@@ -84,18 +85,21 @@ class _Plan:
                            "--companions-per-process 1")
         off = spec.sitl.offboard_port_base if port_base is None else port_base
         loc = spec.sitl.local_port_base if port_base is None else port_base + local_port_offset(n)
-        clash = port_plan_problem(n, off, loc,
-                                  (spec.sitl.gcs_port_base, spec.sitl.gcs_remote_port) if spec.sitl.gcs_link else None,
+        gcs = gcs_port_base_for(port_base, n)  # with --port-base the ground-station links move too
+        clash = port_plan_problem(n, off, loc, (spec.sitl.gcs_port_base if gcs is None else gcs,
+                                                spec.sitl.gcs_remote_port) if spec.sitl.gcs_link else None,
                                   port_base is not None)
         if clash:
             raise PortPlanError(f"{mission.source}: {clash}")
         key = _signing_key(spec.sitl.signing_key_file)
         # Polling instead of sleeping saves a wake-up per message, but only pays while
-        # every process (the SITL and each companion or host of K) has a core of its own.
-        busy = BUSY_WAIT_S if lockstep and len(groups) + 1 <= (os.cpu_count() or 1) else 0.0
+        # every process (the SITL and each companion or host of K) has a core of its own,
+        # also beside what else runs now (the last minute's load): spinning on shared cores
+        # would slow every process of the run.
+        busy = BUSY_WAIT_S if lockstep and len(groups) + 1 + round(os.getloadavg()[0]) <= (os.cpu_count() or 1) else 0.0
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
         _check_ports(mission, off, zenoh_base, groups)
-        return cls(groups, off, loc, zenoh_base, key, busy)
+        return cls(groups, off, loc, zenoh_base, key, busy, gcs)
 
 
 def _signing_key(path):
@@ -111,7 +115,7 @@ def _signing_key(path):
 def _start_server(mission, plan: _Plan, lockstep, speed, report_dir, progress, on_server) -> SitlServer:
     server = SitlServer(mission, speed=speed, lockstep=lockstep, offboard_port_base=plan.offboard_base,
                         local_port_base=plan.local_base, tlog_dir=report_dir, signing_key=plan.signing_key,
-                        busy_wait_s=plan.busy_wait_s)
+                        busy_wait_s=plan.busy_wait_s, gcs_port_base=plan.gcs_base)
     if on_server is not None:  # e.g. to attach a TickTiming (bench)
         on_server(server)
     ids = mission.vehicle_ids

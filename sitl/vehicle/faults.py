@@ -17,6 +17,9 @@ from companion.lib.frames import enu_to_ned, quat_to_rotation, rotation_to_quat,
 from sitl.vehicle.state import P, Q, V
 
 
+LOSS_STREAMS = 7  # the packet-loss generators' place in the seed sequence (after the seed itself)
+
+
 class FaultSchedule:
     def __init__(self, mission):
         self.n = len(mission.vehicles)
@@ -28,6 +31,8 @@ class FaultSchedule:
             force = to_ned(f.force_n) if getattr(f, "force_n", None) is not None else None
             self.faults.append((f, rows, force))
         self.rng = np.random.default_rng(mission.spec.simulation.seed)
+        self._seed = mission.spec.simulation.seed
+        self._loss: dict = {}  # (vehicle, stream) -> its own generator of packet-loss draws
 
     @staticmethod
     def _on(f, t: float) -> bool:
@@ -74,16 +79,25 @@ class FaultSchedule:
                     x[i, Q] = rotation_to_quat(u @ vt)
         return x
 
-    def link_down(self, t: float, i: int) -> bool:
-        """Is vehicle i's MAVLink link blacked out, or is this frame lost?"""
+    def link_down(self, t: float, i: int, stream: tuple = ()) -> bool:
+        """Is vehicle i's MAVLink link blacked out, or is this frame lost? ``stream`` names the
+        frame's kind (direction, message id): each kind draws its losses from its own generator,
+        so a frame sent on a wall-time event (a keep-alive while the clock stalls, a command
+        resent) never shifts which frames of another kind are lost, and lockstep runs repeat."""
         for f, rows, _ in self.faults:
             if not self._on(f, t) or i not in rows:
                 continue
             if f.type == "link_blackout":
                 return True
-            if f.type == "packet_loss" and self.rng.random() < f.probability:
+            if f.type == "packet_loss" and self._loss_rng(i, stream).random() < f.probability:
                 return True
         return False
+
+    def _loss_rng(self, i: int, stream: tuple):
+        rng = self._loss.get((i, stream))
+        if rng is None:
+            rng = self._loss[(i, stream)] = np.random.default_rng([self._seed, LOSS_STREAMS, i, *stream])
+        return rng
 
     def delay(self, t: float, i: int) -> float:
         """One-way delay of a frame on vehicle i's link now, s (0 without a latency fault)."""

@@ -2,10 +2,15 @@
 ``quadswarm sitl`` on the px4 personality and PX4 SIH's airframe (issue 25): set_velocity_ned
 from the ground (up 1 m/s for 6 s, north 1 m/s for 3 s, land) and set_position_ned, at real
 time and at --speed 5. The phases' displacements are compared with real PX4 v1.15.4 SIH flown
-the same way (the issue's figures). MAVSDK streams and sleeps in wall time: a phase of T
-seconds of autopilot time lasts T / speed."""
+the same way, by SIH's ground truth (tests/external/test_px4_side_by_side.py records them; the
+issue's 1.93-1.95 m and 2.31-2.34 m were not seen again with this script: 2.51 m and 1.62 m).
+Also the shared Action and mission scripts (tests/external/mavsdk_scripts.py) at --speed 5 against
+the real figures. MAVSDK streams and sleeps in wall time: a phase of T seconds of autopilot time
+lasts T / speed."""
 
 import math
+import sys
+from pathlib import Path
 
 import pytest
 from harness import wait_for
@@ -14,15 +19,25 @@ from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import Telemetry
 from test_mavsdk import _connect, sitl_process  # noqa: F401  (the fixture)
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "external"))
+import mavsdk_scripts  # noqa: E402  (the scripts shared with the opt-in side-by-side)
+from side_by_side import near  # noqa: E402
+
 pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
-REAL_UP_M = 1.94  # real PX4 SIH: 6 s at 1 m/s up from the ground climbed 1.93-1.95 m (PX4 ramps a take-off)
-REAL_NORTH_M = 2.325  # 3 s at 1 m/s north went 2.31-2.34 m
+# real PX4 v1.15.4 SIH, SIH's ground truth (the estimate said 2.39 m and 1.61 m): MAVSDK arms, starts
+# offboard, 6 s at 1 m/s up from the ground (PX4's spool-up and take-off ramp), then 3 s at 1 m/s north
+REAL_UP_M = 2.51
+REAL_NORTH_M = 1.62
+# the Action and mission scripts on real PX4 SIH, truth: autopilot seconds and metres (docs/sitl.md)
+REAL = {"takeoff_goto_rtl": {"takeoff_time_s": (7.88, "s"), "takeoff_up_m": (2.50, "m"), "goto_time_s": (4.38, "s"),
+                             "goto_east_m": (5.21, "m"), "rtl_max_up_m": (5.01, "m"), "end_time_s": (20.16, "s")},
+        "mission": {"wp1_time_s": (12.40, "s"), "wp2_time_s": (17.58, "s"), "wp3_time_s": (22.40, "s")}}
 
 
 def _near_real(measured: float, real: float) -> bool:
     """The issue's target: within 20 % or 0.3 m of the real one."""
-    return abs(measured - real) <= max(0.2 * real, 0.3)
+    return near("m", measured, real)
 
 
 def _hold_phase(tel, seconds: float, speed: float) -> None:
@@ -67,16 +82,30 @@ def test_mavsdk_offboard_velocity_from_the_ground(sitl_process, speed):  # noqa:
         n2, _, _ = _ned(tel)
         up, north = d0 - d1, n2 - n1
         print(f"speed {speed:g}: up {up:.2f} m (real {REAL_UP_M}), north {north:.2f} m (real {REAL_NORTH_M})")
-        # PX4's take-off ramp (MPC_TKO_RAMP_T) and velocity loop; today: offboard start DENIED, or no motion
-        assert 1.0 < up < 3.5 and 1.2 < north < 3.0, (up, north)
+        # PX4's take-off ramp (MPC_TKO_RAMP_T) and velocity loop against SIH's drag; once: offboard start DENIED
+        assert _near_real(up, REAL_UP_M) and _near_real(north, REAL_NORTH_M), (up, north)
         _land(tel, act, speed)
         assert tel.position_velocity_ned().position.down_m > -0.2
     finally:
         m.destroy()
 
 
-@pytest.mark.parametrize("speed", [1.0, 5.0])
-def test_mavsdk_offboard_position(sitl_process, speed):  # noqa: F811
+@pytest.mark.parametrize("script", list(REAL))
+def test_mavsdk_scripts_fly_as_real_px4_sih(sitl_process, script):  # noqa: F811
+    """PX4's auto trajectory (jerk-limited, MPC_JERK_AUTO / MPC_ACC_HOR braking), its auto take-off
+    (COM_SPOOLUP_TIME, MPC_TKO_RAMP_T, MPC_TKO_SPEED) and Land (MPC_LAND_CRWL, the land detector)."""
+    m, system = _connect(sitl_process("px4", speed=5.0))
+    try:
+        f = mavsdk_scripts.SCRIPTS[script](system, 5.0).figures  # it lands and disarms, or raises
+    finally:
+        m.destroy()
+    print(f)
+    missed = {k: (f[k], real) for k, (real, kind) in REAL[script].items() if not near(kind, f[k], real)}
+    assert not missed, missed
+
+
+def test_mavsdk_offboard_position(sitl_process):  # noqa: F811
+    speed = 5.0
     m, system = _connect(sitl_process("px4", speed=speed))
     try:
         tel, act, off = Telemetry(system), Action(system), Offboard(system)

@@ -137,7 +137,9 @@ def test_offboard_loss_lands_then_disarms_as_px4_without_rc():
     t_ground = t + 20.0
     ap.update(t_ground, GROUND, True)
     assert ap.armed  # landed, but not long enough
-    assert ap.update(t_ground + p.disarm_after_land_s, GROUND, True).kind == "idle"
+    assert ap.update(t_ground + p.disarm_after_land_s + p.land_detect_s - 0.01, GROUND, True).kind != "idle"
+    assert ap.armed  # PX4's land detector (LNDMC_TRIG_TIME), then COM_DISARM_LAND
+    assert ap.update(t_ground + p.disarm_after_land_s + p.land_detect_s, GROUND, True).kind == "idle"
     assert not ap.armed and texts(ap, wire_only=True) == ["Landing detected", "Disarmed by landing"]
     # the failsafe clears with the disarm: PX4 is back in OFFBOARD, not ready without a stream
     assert ap.mode is Mode.OFFBOARD and ap.base_mode == 1
@@ -168,11 +170,22 @@ def test_takeoff_climbs_to_its_altitude_then_holds():
     assert ap.command(0.0, mavlink.MAV_CMD_NAV_TAKEOFF, [0] * 7, GROUND) == mavlink.MAV_RESULT_DENIED
     ap.command(0.0, ARM, [1, 0], GROUND)
     assert ap.command(0.0, mavlink.MAV_CMD_NAV_TAKEOFF, [0] * 7, GROUND) == mavlink.MAV_RESULT_ACCEPTED
-    out = ap.update(0.1, GROUND, True)
-    assert out.kind == "position" and out.target[2] == -p.takeoff_alt_m and out.climb_rate == p.takeoff_speed_m_s
     assert ap.landed_state() == mavlink.MAV_LANDED_STATE_ON_GROUND
-    ap.update(5.0, np.array([0.0, 0.0, -p.takeoff_alt_m]), False)
-    assert ap.mode is Mode.HOLD
+    outs, pos = [], GROUND.copy()
+    for t in np.arange(1, 2000) * 0.01:  # 100 Hz; the vehicle goes where the position target is
+        out = ap.update(t, pos, bool(pos[2] >= GROUND[2]))
+        outs.append((t, out))
+        if out.kind == "position":
+            pos = np.where(np.isfinite(out.target), out.target, pos)
+        if ap.mode is Mode.HOLD:
+            break
+    first = next(t for t, out in outs if out.kind == "position")
+    assert first >= p.spoolup_time_s  # COM_SPOOLUP_TIME: the rotors spool up first
+    ramp = [out for t, out in outs if first <= t < first + p.takeoff_ramp_s - 0.1]
+    assert all(out.kind == "position" for out in ramp)  # MPC_TKO_RAMP_T: PX4's take-off trajectory
+    progress = [out.takeoff_ramp for out in ramp if out.takeoff_ramp is not None]
+    assert progress[0] < 0.1 and progress == sorted(progress)  # the upward limit ramps
+    assert ap.mode is Mode.HOLD and pos[2] == pytest.approx(-p.takeoff_alt_m, abs=0.3), (ap.mode, pos)
 
 
 def test_hold_on_the_ground_keeps_the_rotors_idle():

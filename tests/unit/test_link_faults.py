@@ -2,7 +2,12 @@
 
 from types import SimpleNamespace
 
-from sitl.mavlink.link_faults import DelayLine, FaultyLink
+import numpy as np
+from conftest import MISSIONS
+
+from sitl.mavlink.link_faults import RX, TX, DelayLine, FaultyLink, frame_msgid
+from sitl.mission import load_mission
+from sitl.vehicle.faults import FaultSchedule
 from sitl.mavlink.transport import LinkCounters
 
 
@@ -18,7 +23,8 @@ class Schedule:
     def __init__(self, down=False, delay=0.0):
         self.down, self._delay = down, delay
 
-    def link_down(self, t, i):
+    def link_down(self, t, i, stream=()):
+        self.streams = getattr(self, "streams", []) + [stream]
         return self.down
 
     def delay(self, t, i):
@@ -51,7 +57,7 @@ class Transport:
 
 
 def _setpoint(stamp):
-    return SimpleNamespace(get_type=lambda: "SET_ATTITUDE_TARGET", time_boot_ms=stamp)
+    return SimpleNamespace(get_type=lambda: "SET_ATTITUDE_TARGET", get_msgId=lambda: 82, time_boot_ms=stamp)
 
 
 def _link(schedule, clock):
@@ -80,3 +86,24 @@ def test_latency_holds_frames_and_a_late_setpoint_counts_as_answered_on_arrival(
     clock[0] = 1.06
     link.release(tr)
     assert tr.sent == [(b"frame", 1000)] and tr.delivered == [sp]
+
+
+def test_each_kind_of_frame_draws_its_losses_from_its_own_generator():
+    """A frame of another kind in between (a keep-alive sent on a wall-time event) does not
+    change which setpoints are lost: the losses of one kind repeat, whatever else is sent."""
+    def lost(extra_every):
+        m = load_mission(MISSIONS / "paper_static_obstacle.yaml")
+        sched = FaultSchedule(m)
+        sched.faults = [(type("F", (), {"type": "packet_loss", "probability": 0.2, "start_s": 0.0,
+                                         "end_s": None})(), np.array([0]), None)]
+        out = []
+        for k in range(500):
+            if extra_every and k % extra_every == 0:
+                sched.link_down(k * 0.01, 0, (TX, 0))  # a HEARTBEAT
+            out.append(sched.link_down(k * 0.01, 0, (RX, 82)))  # SET_ATTITUDE_TARGET
+        return out
+
+    alone, interleaved = lost(0), lost(3)
+    assert alone == interleaved and 60 < sum(alone) < 140  # 20 % of 500, the same frames
+    assert frame_msgid(bytes([0xFD, 9, 0, 0, 0, 1, 1, 82, 0, 0])) == 82
+    assert frame_msgid(bytes([0xFE, 9, 0, 1, 1, 0])) == 0 and frame_msgid(b"\x00") == -1

@@ -9,7 +9,7 @@ import pytest
 
 from companion.lib.mavlink.codec import mavlink as M
 from companion.lib.swarm_frame import geodetic_of
-from sitl.autopilot.mission_progress import change_speed
+from sitl.autopilot.mission_progress import NAV_MC_ALT_RAD, change_speed
 from sitl.autopilot.navigator import ARDUCOPTER_NAV, NavItem, Navigator
 from sitl.autopilot.setup import make_autopilot, true_airframe, vehicle_setups
 from sitl.mission import parse_mission
@@ -61,7 +61,9 @@ def test_return_climbs_to_the_cone_altitude_flies_home_lands_and_disarms():
     s.top = 0.0
     assert s.cmd(M.MAV_CMD_NAV_RETURN_TO_LAUNCH) == M.MAV_RESULT_ACCEPTED and s.ap.mode.label == "Return"
     assert s.run(60.0, lambda: not s.ap.armed)
-    assert s.top == pytest.approx(6.0, abs=0.3)  # 6 m from home, RTL_CONE_ANG 45: 6 m up (not 2.5, not 60)
+    # 6 m from home, RTL_CONE_ANG 45: 6 m up (not 2.5, not 60); as PX4's navigator, the return leg
+    # starts once within NAV_MC_ALT_RAD (0.8 m) of it
+    assert 6.0 - NAV_MC_ALT_RAD - 0.05 <= s.top <= 6.3
     assert np.linalg.norm(s.p[:2]) < 0.3 and s.fleet.landed(0)
 
 
@@ -80,14 +82,14 @@ def test_takeoff_goes_to_param7_above_mis_takeoff_alt_and_again_after_a_landing(
     home_amsl = s.ap.nav.home_amsl(s.p)
     s.cmd(ARM, 1, 0)
     assert s.cmd(M.MAV_CMD_NAV_TAKEOFF, NAN, 0, 0, NAN, NAN, NAN, home_amsl + 4.0) == 0
-    s.run(8.0)
+    s.run(12.0)  # PX4's take-off: spool-up, MPC_TKO_RAMP_T, MPC_TKO_SPEED (7.9 s to 2.2 m on real PX4 SIH)
     assert -s.p[2] == pytest.approx(4.0, abs=0.15)  # param7 (AMSL), above MIS_TAKEOFF_ALT 2.5
     s.cmd(M.MAV_CMD_NAV_LAND)
     assert s.run(30.0, lambda: not s.ap.armed)
     assert s.cmd(ARM, 1, 0) == 0
     s.run(0.5)  # armed on the ground in Land for a moment: not disarmed at once
     assert s.ap.armed and s.cmd(M.MAV_CMD_NAV_TAKEOFF) == M.MAV_RESULT_ACCEPTED
-    s.run(6.0)
+    s.run(12.0)
     assert -s.p[2] == pytest.approx(2.5, abs=0.15)
 
 
