@@ -62,10 +62,11 @@ def near(kind, sim: float, real: float) -> bool:
     return abs(sim - real) <= 0.2 * abs(real)
 
 
-def compare(real: Flight, sims: dict) -> tuple[list, list]:
-    """(table rows [figure, real, sim per label...], misses) for ``sims`` {label: Flight}."""
+def compare(real: Flight, sims: dict, phases: dict = PHASES) -> tuple[list, list]:
+    """(table rows [figure, real, sim per label...], misses) for ``sims`` {label: Flight};
+    ``phases``: script -> {figure: kind} (ArduCopter's: tests/external/ardu_scripts.py)."""
     rows, misses = [], []
-    for name, kind in PHASES[real.script].items():
+    for name, kind in phases[real.script].items():
         r = real.figures[name]
         rows.append([name, r, *[s.figures[name] for s in sims.values()]])
         for label, s in sims.items():
