@@ -73,8 +73,10 @@ class InnerLoop:
             return self._tick_numpy(x, rate_sp, thrust, active, fixed, idle, force, efficiency)
         n = x.shape[0]
         x = np.array(x, float, order="C")
-        force = np.zeros((n, 3)) if force is None else np.broadcast_to(force, (n, 3))
-        eff = np.ones((n, 4)) if efficiency is None else np.broadcast_to(efficiency, (n, 4))
+        # writable copies: numba compiles a read-only array (what broadcast_to gives) as another type,
+        # which took seconds on a cold cache the moment a gust began (the companion lost its autopilot)
+        force = np.zeros((n, 3)) if force is None else np.array(np.broadcast_to(force, (n, 3)), float)
+        eff = np.ones((n, 4)) if efficiency is None else np.array(np.broadcast_to(efficiency, (n, 4)), float)
         kernel = kernels.rate_mode_tick_compiled if self.backend == "compiled" else kernels.rate_mode_tick
         self._run_kernel(kernel, x, rate_sp, thrust, active, fixed, idle, force, eff,
                          self.rate_loop.integral, self.rate_loop.previous, self.substeps, self._rotors)

@@ -66,12 +66,12 @@ def test_a_circle_larger_than_the_fence_is_flown_inside_it():
 @pytest.mark.process
 @pytest.mark.slow
 def test_a_gust_past_breach_m_lands_the_vehicle_and_the_summary_says_so(tmp_path):
-    # the vehicle starts in the air at its goal, so the gust (at a fixed mission time) always finds
-    # it holding there: from the ground, the take-off's mission time followed the companion's
-    # wall-clock ready checks, and a fresh-venv CI run once saw no breach (1.43 m inside at 5.15 s)
+    # fresh-venv CI runs twice saw no breach: on a cold numba cache the SITL compiled a new kernel
+    # type the moment the gust began (a read-only force array), 4 s of lockstep, and the companion
+    # exited "autopilot lost" (test_inner_loop.py holds the fix)
     data = {"name": "fence_gust", "frame": "ned", "duration_s": 16.0,
             "fence": {**FENCE, "action": "land"},
-            "vehicles": [{"id": "Q1", "start": [3.5, 0.0, -5.0], "goal": [3.5, 0.0, -5.0]}],
+            "vehicles": [{"id": "Q1", "start": [0.0, 0.0, 0.0], "goal": [3.5, 0.0, -5.0]}],
             "faults": [{"type": "gust", "start_s": 8.0, "end_s": 11.0, "force_n": [4.0, 0.0, 0.0]}],
             "simulation": {"physics_rate_hz": 500, "log_rate_hz": 50},
             "success": {"goal_tolerance_m": None}}

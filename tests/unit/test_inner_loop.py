@@ -62,3 +62,22 @@ def test_compiled_backend_needs_numba(airframe, monkeypatch):
     with pytest.raises(ValueError, match="numba"):
         InnerLoop(airframe, 0.002, 5, 1, backend="compiled")
     assert InnerLoop(airframe, 0.002, 5, 1).backend == "numpy"
+
+
+@pytest.mark.skipif(kernels.rate_mode_tick_compiled is None, reason="numba is in the test extra")
+def test_a_fault_mid_flight_needs_no_compile_beyond_the_warm_up(airframe):
+    """A gust or a degraded rotor arriving mid-flight (force / efficiency from the fault
+    schedule, broadcast to every vehicle) runs the kernel the warm-up compiled: on a cold numba
+    cache another specialisation took seconds of lockstep, and the companion lost its autopilot."""
+    loop = InnerLoop(airframe, 0.002, 5, 2, backend="compiled")
+    signatures = list(kernels.rate_mode_tick_compiled.signatures)
+    x = initial_state(np.array([[0.0, 0.0, -5.0], [3.0, 0.0, -5.0]]), np.zeros(2))
+    args = (np.zeros((2, 3)), np.full(2, airframe.mass * GRAVITY), np.ones(2, bool), np.zeros((2, 4)),
+            np.zeros(2, bool))
+    loop.tick(x, *args)
+    gust = np.array([[4.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # (N, 3), as FaultSchedule.force gives it
+    loop.tick(x, *args, force=gust, efficiency=np.array([[1.0, 0.5, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0]]))
+    loop.tick(x, *args, force=np.array([4.0, 0.0, 0.0]), efficiency=np.array([1.0, 0.5, 1.0, 1.0]))
+    assert list(kernels.rate_mode_tick_compiled.signatures) == signatures
+    # the force and efficiency arguments (6, 7) are never read-only, another type to numba
+    assert not any("readonly" in str(sig[6]) + str(sig[7]) for sig in signatures), signatures
