@@ -137,6 +137,7 @@ class PhaseState:
     arm_result: int | None = None
     armed_s: float | None = None  # the arm ACK (take-off starts)
     rejoining: bool = False
+    settled: bool = False  # the start's keep-alive streaming (settle_s) done: it goes once the barrier opens
     told_missing: bool = False
     barrier_s: float | None = None  # the first sample waiting at the start barrier
     status_text: str | None = None  # the autopilot's last STATUSTEXT
@@ -149,7 +150,12 @@ class PhaseState:
 
     @property
     def peer_status(self) -> int:
-        """What this phase tells the peers (the payload's status byte)."""
+        """What this phase tells the peers (the payload's status byte). Ready only once settled:
+        a peer at the start barrier goes when it hears the last one ready, so that one must go
+        at the same time, not a settle period later (the swarm's missions would end that far
+        apart, the first done leaving its peers with its ageing state)."""
+        if self.phase is Phase.STREAM and not (self.settled or self.rejoining):
+            return PREPARING
         return _PEER_STATUS[self.phase]
 
     @property

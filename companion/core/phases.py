@@ -147,6 +147,8 @@ def _on_sample(cfg, st, ev: Sample, out):
     if st.phase is Phase.STREAM:
         wait = cfg.rejoin_after_s if st.rejoining else cfg.settle_s
         if ev.time_s - st.first_sample_s >= wait:
+            if not st.settled:
+                st = _replace(st, settled=True)
             ready, st = _peers_ready(cfg, st, ev, out)
             if st.phase is Phase.DONE:
                 return st

@@ -21,9 +21,12 @@ def pytest_collection_modifyitems(config, items):
                     item.add_marker(pytest.mark.skip(reason=FLIGHTS_OPT_IN))
 
 
-# The two real-time flights judge figures (pairs, ages, recovery) that a 2-core host does not
-# hold every time: 3 of 9 runs of the first failed here (a stall: peer age p99 0.54 s; SITLs
-# slow to start in a fresh venv; cold compiles), the second passed every run seen.
+# The real-time flights judge figures (pairs, ages, recovery) on a 2-core host shared with
+# their own nine processes. The router flight's peer-age p99 of 0.5-0.7 s seen before was not
+# the network (stamp to arrival p99 <= 20 ms, the clock fit within 1 ms, the SITLs' lag <= 0.2 s):
+# the start barrier let the others engage a settle period (up to 1 s) before the last one, so
+# their missions ended that much earlier and the last flew on among their ageing states
+# (companion/core/phase_types.py: ready only once settled).
 FLIGHTS_OPT_IN = ("real-time flights across the namespace hosts are opt-in: --hosts-flights "
                   "(they need the host's cores to themselves)")
 

@@ -30,8 +30,6 @@ from sitl.testing.handles import wait_until as wait_for
 
 ROUTER_PORT = 7447
 SITL_PORT_BASE = 24540  # inside each host's namespace: no other run shares it
-
-
 class LogWatch:
     """Tails log files in a thread; every complete line is kept with the wall time
     (time.time()) it was seen at, to within the 10 ms poll."""
@@ -182,6 +180,25 @@ class HostsSwarm:
                 continue  # exited (and reaped), or never started
             out[name] = (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
         return out
+
+    def system_of(self, vid: str) -> tuple[str, int]:
+        """(host, MAVLink system id) of vehicle ``vid``, from its SITL's 'Q1: px4, system 1, ...' line."""
+        host = next(h for h, ids in self.placement.items() if vid in ids)
+        found = self.watch.find(f"sitl_{host}", rf"^{vid}: \S+, system (\d+),")
+        return host, int(re.search(r"system (\d+)", found[1]).group(1))
+
+    def run_on(self, host: str, args, timeout_s: float) -> subprocess.CompletedProcess:
+        """``python -m sitl ARGS`` on ``host`` (a quadswarm command there), to its end."""
+        with self.net.hosts[host].inside():
+            return subprocess.run([sys.executable, "-m", "sitl", *map(str, args)], capture_output=True, text=True,
+                                  timeout=timeout_s, stdin=subprocess.DEVNULL)
+
+    def stop_sitls(self) -> None:
+        """End the SITLs (SIGTERM: each closes its truth file); :meth:`truth` then has every row."""
+        for p in self.sitls.values():
+            if p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
 
     def close(self) -> None:
         for c in self.companions.values():

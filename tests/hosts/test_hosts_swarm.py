@@ -3,8 +3,9 @@ host A runs a SITL for Q1-Q2 and their companions, host B one for Q3-Q4 and thei
 host R a Zenoh router; A and B reach each other only through R. The mission
 (mission_configs/hosts_reconfiguration.yaml, d = 4 m, 30 s) flies in real time.
 
-Figures are printed (run with -s to see them): peer-state ages per vehicle, each
-pair's closest distance, the outage's closest pair and when sharing resumed.
+Figures are printed (run with -s to see them): peer-state ages per vehicle, when each
+engaged, each pair's closest distance, the outage's closest pair and when sharing
+resumed, the operator's hold from host R (who confirmed, when each was in Hold).
 """
 
 import json
@@ -16,7 +17,10 @@ import numpy as np
 import pytest
 import yaml
 from conftest import MISSIONS
-from hosts_swarm import HostsSwarm, pair_minima, wait_for
+from ground_station import GroundStation
+from hosts_swarm import ROUTER_PORT, HostsSwarm, pair_minima, wait_for
+
+from sitl.autopilot.types import Mode
 
 MISSION = MISSIONS / "hosts_reconfiguration.yaml"
 PLACEMENT = {"A": ["Q1", "Q2"], "B": ["Q3", "Q4"]}
@@ -93,12 +97,29 @@ def _ages(s: HostsSwarm) -> dict:
     return out
 
 
+def _engage_spread(s: HostsSwarm) -> float:
+    """Prints when each companion engaged and its mission time was up, from the first engaged
+    (wall s); the spread of the engagements. The start barrier releases them together: each
+    mission clock starts at its own engagement, so a companion engaged late flies on after its
+    peers have finished and left, on their ageing states (the peer ages' p99 was 0.6 s so)."""
+    t0 = min(s.watch.find(v, r"engaged$")[0] for v in s.companions)
+    times = {}
+    for v in s.companions:
+        ready, engaged, up = (s.watch.find(v, p) for p in (r": ready$", r"engaged$", "mission time up"))
+        times[v] = engaged[0] - t0
+        print(f"{v}: ready {ready[0] - t0:+.2f} s, engaged {engaged[0] - t0:+.2f} s"
+              + (f", mission time up {up[0] - t0:+.2f} s" if up else ""))
+    return max(times.values())
+
+
 def test_a_swarm_across_hosts_flies_through_a_router(swarm):
     s = swarm()
     s.start_router()
     s.start_vehicles()
     _engaged(s)
     _check_flight(s, _wait_flown(s))
+    spread = _engage_spread(s)
+    assert spread <= 0.25, spread  # together: a settle period (1 s) apart before
     for vid, (p50, p99, _) in _ages(s).items():
         # two hops of a veth and a router: milliseconds, never from the future
         assert 0.0 <= p50 <= 0.05 and p99 < 0.25, (vid, p50, p99)
@@ -176,3 +197,68 @@ def test_a_host_with_a_wrong_zenoh_password_refuses_to_take_off(swarm, tmp_path)
         if host == "B":
             assert "would take this companion" in log, log
         assert float(np.min(p[vid][:, 2])) > -0.2, (vid, "left the ground")  # p_o rests 0.1 m up
+
+
+def test_a_hold_from_the_router_host_reaches_every_vehicle_mid_flight(swarm):
+    """The operator on host R (the router's, as a ground station beside it): ``quadswarm swarm
+    hold`` through the router, started 8 s into the flight; each of the four companions on hosts A
+    and B confirms, its autopilot goes to Hold (its own heartbeats, heard by a ground station
+    on each host) and stands still (the SITL's truth), and the companion exits 1 saying why."""
+    s = swarm()
+    s.start_router()
+    gcs = GroundStation(s.net, PLACEMENT)  # before the SITLs: every heartbeat they send
+    try:
+        s.start_vehicles()
+        engaged = _engaged(s)
+        wait_for(lambda: time.time() >= engaged + 8.0, 10, "8 s of flight")
+        router = s.net.hosts["R"].addresses["A"]
+        sent = time.time()
+        r = s.run_on("R", ["swarm", "hold", s.mission_path, "--zenoh-mode", "client", "--zenoh-connect",
+                           f"tcp/{router}:{ROUTER_PORT}", "--sender", "operator-on-R", "--deadline", "5"], 60)
+        answered = time.time()
+        print(r.stdout.rstrip())
+        assert r.returncode == 0, (r.returncode, r.stdout, r.stderr, s.logs())
+        assert "from operator-on-R: 4 of 4 confirmed within 5 s" in r.stdout, r.stdout
+        rows = {ln.split()[0]: ln for ln in r.stdout.splitlines() if ln.split() and ln.split()[0] in s.companions}
+        reason = "operator operator-on-R: hold accepted"
+        for vid in s.companions:
+            assert rows[vid].split()[1] == "done" and rows[vid].endswith(reason), rows
+        codes = s.wait_companions(20)
+        assert codes == {v: 1 for v in s.companions}, (codes, s.logs())
+        for vid in s.companions:
+            assert s.report(vid)["events"][-1]["reason"] == reason, s.report(vid)["events"][-3:]
+            assert reason in s.watch.text(vid), s.watch.text(vid)
+        heard = {v: s.watch.find(v, r"operator operator-on-R: hold$")[0] for v in s.companions}
+        systems = {vid: s.system_of(vid) for vid in s.companions}
+
+        def held(vid):  # the first heartbeat in Hold, armed, after the command was heard
+            return next((hb for hb in gcs.modes(*systems[vid], after=heard[vid])
+                         if hb[1] == Mode.HOLD.custom_mode and hb[2]), None)
+        wait_for(lambda: all(held(v) for v in s.companions), 5, "every autopilot's heartbeat in Hold")
+        in_hold = {v: held(v)[0] for v in s.companions}
+        until = max(max(in_hold.values()) + 2.0, min(heard.values()) + 6.0)
+        wait_for(lambda: time.time() >= until, 10, "6 s after the hold")
+        for vid in s.companions:  # and still in Hold, armed: nobody took it elsewhere
+            hb = gcs.modes(*systems[vid], after=in_hold[vid])[-1]
+            assert hb[1] == Mode.HOLD.custom_mode and hb[2], (vid, hb)
+    finally:
+        gcs.close()
+    s.stop_sitls()
+    t, p = s.truth()
+    first = min(heard.values())
+    still = t >= first + 2.5
+    before = (t >= first - 1.0) & (t <= first)
+    assert still.sum() >= 100, (t[-1] - first)  # 2 s of truth in Hold at 50 Hz at least (3.5 s waited)
+    moved, speed = {}, {}
+    for vid in s.companions:
+        moved[vid] = float(np.linalg.norm(p[vid][still] - p[vid][still][0], axis=1).max())
+        speed[vid] = float(np.linalg.norm(p[vid][before][-1] - p[vid][before][0]) / (t[before][-1] - t[before][0]))
+    print(f"hold from host R: the CLI started at flight +{sent - engaged:.1f} s, answered {answered - sent:.2f} s "
+          f"later (its start-up, Zenoh session and discovery included); heard by the companions at flight "
+          + ", ".join(f"{v} +{heard[v] - engaged:.2f} s" for v in s.companions)
+          + "; first Hold heartbeat (1 Hz) after: "
+          + ", ".join(f"{v} {in_hold[v] - heard[v]:.2f} s" for v in s.companions))
+    print("speed in the second before (m/s):", {v: round(x, 2) for v, x in speed.items()},
+          "; moved in Hold from 2.5 s after (m):", {v: round(x, 3) for v, x in moved.items()})
+    for vid in s.companions:
+        assert moved[vid] <= 0.3, (vid, moved[vid])

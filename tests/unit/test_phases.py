@@ -216,7 +216,12 @@ def test_the_phase_tells_the_peers_its_status():
     m = PhaseMachine(CFG)
     assert m.state.peer_status == PREPARING
     m.handle(Connected(mavlink.MAV_AUTOPILOT_PX4))
-    assert m.phase is Phase.STREAM and m.state.peer_status == READY
+    m.handle(Sample(0.0, ("Q2",)))
+    m.handle(Sample(0.99, ("Q2",)))
+    # streaming, not settled: not ready yet (a peer at the barrier would go a settle period early)
+    assert m.phase is Phase.STREAM and m.state.peer_status == PREPARING
+    m.handle(Sample(1.0, ("Q2",)))
+    assert m.phase is Phase.STREAM and m.state.peer_status == READY  # settled, at the barrier
     m = _engaged()
     assert m.state.peer_status == FLYING
     m.handle(Sample(6.1))  # mission time up: hold
