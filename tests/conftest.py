@@ -109,6 +109,10 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
 # Fixtures that fly a run once and share it (session or module scope): under pytest-xdist
 # (-n N --dist loadgroup) the tests reading one stay on one worker, so it is flown once.
 SHARED_RUNS = ("reconfiguration_12s", "ardupilot_hop")
+# The HIL example (the file users copy, so it carries no marker of this project's own) flies the
+# bundled SITL free-running at 2-4x: its deadlines are wall time, and a loaded host can break them
+# (a fresh-venv run here: offboard lost at 4x while the other worker compiled; PX4 fell back to POSCTL).
+REALTIME_FILES = ("test_user_hil_example.py",)
 
 
 def pytest_collection_modifyitems(config, items):
@@ -118,6 +122,8 @@ def pytest_collection_modifyitems(config, items):
         shared = [name for name in SHARED_RUNS if name in getattr(item, "fixturenames", ())]
         if shared:
             item.add_marker(pytest.mark.xdist_group(shared[0]))
+        if Path(str(item.fspath)).name in REALTIME_FILES:
+            item.add_marker(pytest.mark.realtime)
     if config.getoption("--extended") or "extended" in (config.getoption("-m") or ""):
         return
     skip = pytest.mark.skip(reason="extended: a long demonstration, run with --extended")
