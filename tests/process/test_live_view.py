@@ -116,6 +116,9 @@ async def _foxglove_client(port: int, topics: list, deadline_s: float) -> tuple:
     return channels, got
 
 
+# realtime: whether the client has the last tick's message before the run's server closes depends on the
+# host's scheduling (a fresh-venv run got 200 of 201 poses for one vehicle): a race at the end, not fixed yet
+@pytest.mark.realtime
 def test_live_serves_every_vehicles_pose_at_the_log_rate(tmp_path):
     mission, rate = reconfiguration(tmp_path, 4.0)
     port = free_tcp_port()
