@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import os
 import threading
 import time
 
@@ -26,7 +27,7 @@ from companion.lib.state import VehicleState
 BACKENDS = ("auto", "numpy", "compiled", "python")
 _EMPTY3 = np.zeros((0, 3))
 _EMPTY1 = np.zeros(0)
-_warm = {"thread": None, "started": 0.0, "seconds": None, "error": None}  # one warm-up per process
+_warm = {"thread": None, "started": 0.0, "seconds": None, "error": None, "pid": None}  # one warm-up per process
 _lock = threading.Lock()
 log = logging.getLogger(__name__)
 
@@ -170,7 +171,11 @@ def start_warm_up(core, probe_peers) -> None:
     ``probe_peers``: the core's Surroundings of one far peer, the probe step's input."""
     with _lock:
         if _warm["thread"] is not None:
+            if _warm["pid"] != os.getpid() and _warm["seconds"] is not None:  # forked from a warm process
+                _warm["pid"] = os.getpid()
+                log.info("%s", describe(forked=True))
             return
+        _warm["pid"] = os.getpid()
         probe = CompiledStep(core)
         _warm["started"] = time.perf_counter()
         _warm["thread"] = threading.Thread(target=_warm_run, args=(probe, core.rate_model, probe_peers),
@@ -192,8 +197,12 @@ def _warm_run(probe, rate_model, probe_peers) -> None:
         _warm["error"] = f"{type(e).__name__}: {e}"
 
 
-def describe() -> str:
-    """The log line that says the compiled step is in use, and when it was ready."""
+def describe(forked: bool = False) -> str:
+    """The log line that says the compiled step is in use, and when it was ready
+    (``forked``: in a process forked from one that had loaded it, e.g. the runner's fork server)."""
+    if forked:
+        return (f"control step: compiled (numba; ready at start-up: loaded in {_warm['seconds'] * 1e3:.0f} ms "
+                "by the process this one was forked from)")
     return (f"control step: compiled (numba; ready {_warm['seconds'] * 1e3:.0f} ms after start-up, "
             "compiled in the background)")
 

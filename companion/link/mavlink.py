@@ -191,9 +191,14 @@ class MavlinkLink:
             return None
         return msg
 
-    def wait_heartbeat(self, deadline_s: float):
-        end = time.monotonic() + deadline_s
+    def wait_heartbeat(self, deadline_s: float, stop=None):
+        """The autopilot's first heartbeat; LinkError if none within ``deadline_s``, or if
+        ``stop()`` says so first (a SIGTERM or Ctrl-C while no autopilot answers)."""
+        start = time.monotonic()
+        end = start + deadline_s
         while time.monotonic() < end:
+            if stop is not None and stop():
+                raise LinkError(f"stopped after {time.monotonic() - start:.1f} s without an autopilot heartbeat")
             msg = self.recv(min(0.2, max(0.0, end - time.monotonic())))
             if msg is not None and msg.get_type() == "HEARTBEAT" and self.heartbeat is msg:
                 return msg

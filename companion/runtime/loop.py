@@ -31,7 +31,7 @@ class Driver:
 
     def run(self, stop=None, heartbeat_timeout_s: float = 10.0) -> int:
         comp, link = self.comp, self.comp.link
-        self.connected(link.wait_heartbeat(heartbeat_timeout_s))
+        self.connected(link.wait_heartbeat(heartbeat_timeout_s, stop))
         while comp.phase is not Phase.DONE:
             if not self.wall_events(stop):
                 msgs = link.recv_batch(0.2)

@@ -15,6 +15,7 @@ import sys
 
 from companion.core.step import compile_ahead
 from sitl.mission import companion_requests
+from sitl.runner.forkserver import ForkServer
 from sitl.ports import embedded_zenoh_endpoints
 
 
@@ -44,15 +45,17 @@ class VehicleHandle:
 
 def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, zenoh_base, log_dir,
                      busy_wait_s, autopilots, embedded_zenoh: bool, module: str = "companion", sysids=None,
-                     serial=None):
+                     serial=None, forks: ForkServer | None = None):
     """Start the companion processes; (the processes, one VehicleHandle per vehicle).
     ``module``: the one-per-process entry point (a test may wrap it, e.g. to slow it);
     ``sysids``: each vehicle's autopilot system id, its companion's --target-system;
-    ``serial``: per vehicle, the (device, baud) of its serial link, or None (its UDP port)."""
+    ``serial``: per vehicle, the (device, baud) of its serial link, or None (its UDP port);
+    ``forks``: a fork server (started with the mission: its kernel loaded) they are forked
+    from, else each is its own ``python -m`` process."""
     spec = mission.spec
     ids = mission.vehicle_ids
-    if mission.flight.companion.control_step != "numpy":  # numba's cache warm before N companions start
-        compile_ahead(mission)
+    if forks is None and mission.flight.companion.control_step != "numpy":
+        compile_ahead(mission)  # numba's cache warm before N companions start
     procs, handles = [], [None] * len(ids)
     for g, members in enumerate(groups):
         asks = [companion_requests(mission, ids[i]) for i in members]
@@ -98,7 +101,10 @@ def spawn_companions(mission, mission_file, groups, ports, lockstep, reports, ze
                 f"companion_host_{ids[members[0]]}-{ids[members[-1]]}.log"
             out = open(log_dir / name, "w", encoding="utf-8")
         try:
-            proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
+            if forks is not None:
+                proc = forks.spawn(cmd[2], cmd[3:], None if out is None else out.name)
+            else:
+                proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
         finally:
             if out is not None:
                 out.close()

@@ -16,6 +16,7 @@ from companion.lib.mavlink.signing import SigningKeyError, load_key
 from sitl.mavlink.server import SitlServer
 from sitl.ports import ZENOH_PORT_OFFSET, check_free, gcs_port_base_for, local_port_offset, port_plan_problem
 from sitl.runner.companions import process_groups, spawn_companions
+from sitl.runner.forkserver import ForkServer
 from sitl.runner.inproc import RunResult
 from sitl.runner.mavlink_flight import Flight, RunError, check_children, last_line
 
@@ -50,19 +51,25 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     K in each process (:mod:`sitl.hosting.host`); ``companion_module``: the entry point of a
     one-per-process companion (a test may wrap it)."""
     plan = _Plan.of(mission, port_base, companions_per_process, lockstep)
-    server = _start_server(mission, plan, lockstep, speed, report_dir, progress, on_server)
+    # the companions' start-up (imports, the control step's kernel) paid once, beside the SITL's
+    forks = ForkServer(warm=mission_file if mission.flight.companion.control_step != "numpy" else None)
+    try:
+        server = _start_server(mission, plan, lockstep, speed, report_dir, progress, on_server)
+    except BaseException:
+        forks.close()
+        raise
     flight = Flight(mission, server, recorder, progress, lockstep, speed, report_dir)
     children = []
     try:
         children, flight.procs = _spawn(mission, mission_file, plan, server, lockstep, report_dir,
-                                        companion_module)
+                                        companion_module, forks)
         _await_connections(server, flight.procs, mission.vehicle_ids, report_dir)
         flight.await_engaged()
         flight.fly()
     except KeyboardInterrupt:
         flight.interrupted = True
     finally:
-        _shut_down(children, server, recorder)
+        _shut_down(children, server, recorder, forks)
     result = flight.result()
     return result, _links(server, mission.vehicle_ids, report_dir)
 
@@ -125,7 +132,7 @@ def _start_server(mission, plan: _Plan, lockstep, speed, report_dir, progress, o
     return server
 
 
-def _spawn(mission, mission_file, plan: _Plan, server, lockstep, report_dir, companion_module):
+def _spawn(mission, mission_file, plan: _Plan, server, lockstep, report_dir, companion_module, forks):
     """The companion processes: (every child process, each vehicle's process)."""
     ids = mission.vehicle_ids
     reports = [None if report_dir is None else report_dir / f"companion_{vid}.json" for vid in ids]
@@ -133,7 +140,7 @@ def _spawn(mission, mission_file, plan: _Plan, server, lockstep, report_dir, com
                             lockstep, reports, plan.zenoh_base, report_dir, plan.busy_wait_s,
                             [su.autopilot for su in server.setups], _embedded_zenoh(mission),
                             companion_module, [ep.sysid for ep in server.endpoints],
-                            [ep.wire.companion_connection() for ep in server.endpoints])
+                            [ep.wire.companion_connection() for ep in server.endpoints], forks)
 
 
 def _await_connections(server, procs, ids, report_dir) -> None:
@@ -154,8 +161,10 @@ def _await_connections(server, procs, ids, report_dir) -> None:
         server.serve_until(time.monotonic() + 0.05)
 
 
-def _shut_down(children, server, recorder) -> None:
-    """End the companion processes (terminate, then kill after 5 s), close the SITL and the recorder."""
+def _shut_down(children, server, recorder, forks) -> None:
+    """End the companion processes (terminate, then kill after 5 s), the fork server, the SITL
+    and the recorder."""
+    forks.close()
     for p in children:
         if p.poll() is None:
             p.terminate()
@@ -165,6 +174,10 @@ def _shut_down(children, server, recorder) -> None:
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
+    try:
+        forks.proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        forks.proc.kill()
     server.close()
     if recorder is not None:
         recorder.close()

@@ -1,0 +1,37 @@
+"""The runner's fork server: companions forked from one warm process behave as processes of their own."""
+
+import signal
+import subprocess
+
+import pytest
+
+from sitl.runner.forkserver import ForkServer
+
+pytestmark = pytest.mark.process
+MISSION = "mission_configs/paper_reconfiguration.yaml"
+
+
+def test_a_forked_companion_has_its_own_exit_code_log_and_signals(tmp_path):
+    forks = ForkServer()
+    try:
+        bad = forks.spawn("companion", ["--mission", tmp_path / "none.yaml", "--vehicle", "Q1",
+                                        "--mavlink", "udpin:127.0.0.1:1"], tmp_path / "bad.log")
+        assert bad.wait(timeout=30) == 2  # bad input, as `python -m companion` exits
+        assert "none.yaml" in (tmp_path / "bad.log").read_text()
+        # a companion waiting for an autopilot that never comes: signals reach it, not the server
+        waiting = [forks.spawn("companion", ["--mission", MISSION, "--vehicle", vid, "--mavlink",
+                                             f"udpin:127.0.0.1:{0}", "--heartbeat-timeout", "60"],
+                               tmp_path / f"{vid}.log") for vid in ("Q1", "Q2")]
+        assert len({w.pid for w in waiting} | {bad.pid}) == 3
+        with pytest.raises(subprocess.TimeoutExpired):
+            waiting[0].wait(timeout=0.5)
+        forks.proc.send_signal(signal.SIGINT)  # a Ctrl-C for the server is ignored
+        waiting[0].kill()
+        assert waiting[0].wait(timeout=10) == -signal.SIGKILL
+        assert waiting[1].poll() is None and forks.alive()
+        waiting[1].terminate()  # its own SIGTERM handler: it stops waiting for an autopilot, says so
+        assert waiting[1].wait(timeout=10) == 3  # no autopilot
+        assert "s without an autopilot heartbeat" in (tmp_path / "Q2.log").read_text()
+    finally:
+        forks.close()
+    assert forks.proc.wait(timeout=10) == 0  # its stdin closed and no child left: the server ends
