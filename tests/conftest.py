@@ -29,6 +29,19 @@ def rng():
     return np.random.default_rng(12345)
 
 
+@pytest.fixture(scope="session")
+def reconfiguration_inproc():
+    """The paper's reconfiguration (Section 6) as shipped, 150 s in-process: (mission, result,
+    summary), flown once a session and read by Section 6's test and by the MAVLink + Zenoh run's
+    comparison."""
+    from sitl.mission import load_mission  # lazy: only the tests that read this run import the SITL
+    from sitl.runner.inproc import run_inproc
+    from sitl.runner.summary import summarize
+    mission = load_mission(MISSIONS / "paper_reconfiguration.yaml")
+    result = run_inproc(mission)
+    return mission, result, summarize(mission, result.series, "inproc", result.wall_time_s)
+
+
 def pytest_addoption(parser):
     """Opt-in tests against the real SITLs (tests/external/): where each one is; and the
     extended demonstrations."""
@@ -108,7 +121,7 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
 
 # Fixtures that fly a run once and share it (session or module scope): under pytest-xdist
 # (-n N --dist loadgroup) the tests reading one stay on one worker, so it is flown once.
-SHARED_RUNS = ("reconfiguration_12s", "ardupilot_hop")
+SHARED_RUNS = ("reconfiguration_12s", "ardupilot_hop", "reconfiguration_inproc")
 # The HIL example (the file users copy, so it carries no marker of this project's own) flies the
 # bundled SITL free-running at 2-4x: its deadlines are wall time, and a loaded host can break them
 # (a fresh-venv run here: offboard lost at 4x while the other worker compiled; PX4 fell back to POSCTL).

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from sitl.cli.common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_PASSED, bad, sigterm_as_interrupt
 from sitl.ports import ZENOH_PORT_OFFSET, PortInUseError, embedded_zenoh_endpoints, local_port_offset
+from sitl.runner.forkserver import ForkServer
 
 EXIT_NO_AUTOPILOT = 3
 START_MARGIN_S = 30.0  # wall: a companion's start-up (imports, a compiled step) besides its own deadlines
@@ -188,6 +189,7 @@ def _run_checks(args, mission, chosen, endpoints, server, where: Path):
     embedded = not z.listen and not z.connect and z.mode == "peer"
     zbase = z.port_base if args.port_base is None else args.port_base + ZENOH_PORT_OFFSET
     procs, files = [], {}
+    forks = ForkServer(warm=args.mission) if len(chosen) > 1 else None  # N checks' start-up paid once
     try:
         for vid in chosen:
             i = ids.index(vid)
@@ -195,9 +197,12 @@ def _run_checks(args, mission, chosen, endpoints, server, where: Path):
             zenoh = embedded_zenoh_endpoints(zbase, i) if embedded and len(ids) > 1 else ((), ())
             report, log = where / f"check_{vid}.json", where / f"companion_{vid}.log"
             report.unlink(missing_ok=True)
-            with open(log, "w", encoding="utf-8") as out:
-                procs.append(subprocess.Popen(_command(args, mission, vid, endpoints[vid], autopilot, report, zenoh),
-                                              stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT))
+            cmd = _command(args, mission, vid, endpoints[vid], autopilot, report, zenoh)
+            if forks is not None:
+                procs.append(forks.spawn("companion", cmd[3:], log))
+            else:
+                with open(log, "w", encoding="utf-8") as out:
+                    procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT))
             files[vid] = (procs[-1], report, log)
         timeout = args.check_timeout or mission.flight.companion.ready_timeout_s
         _wait(procs, server, time.monotonic() + args.heartbeat_timeout + timeout + START_MARGIN_S)
@@ -206,6 +211,8 @@ def _run_checks(args, mission, chosen, endpoints, server, where: Path):
             p.kill()
             p.wait()
     finally:
+        if forks is not None:
+            forks.close()
         if server is not None:
             server.close()
     codes, table = {}, {}

@@ -10,7 +10,8 @@ exit code, running the same entry point (``runpy``, as ``python -m MODULE ARGS``
 the start-up is shared. A deployment runs ``python -m companion`` (systemd), not this.
 
 Protocol on the server's stdin/stdout, one JSON object a line: the runner sends
-``{"module": M, "argv": [...], "log": FILE or null}``; the server answers ``{"pid": P}``
+``{"module": M, "argv": [...], "log": FILE or null, "cwd": DIR, "env": {...}}`` (the
+child runs in the sender's directory and environment, as a ``Popen`` child would); the server answers ``{"pid": P}``
 (or ``{"error": text}``) and, whenever a child ends, ``{"exit": P, "code": C}`` (C as
 ``Popen.returncode``: negative for a signal). The server ignores SIGINT (a Ctrl-C is for
 the companions: each lands or holds by its own rule) and ends once its stdin is closed and
@@ -30,6 +31,8 @@ import subprocess
 import sys
 import time
 import traceback
+
+import setproctitle
 
 
 class ForkedProcess:
@@ -89,7 +92,8 @@ class ForkServer:
 
     def spawn(self, module: str, argv, log=None) -> ForkedProcess:
         """Fork ``python -m module *argv`` (stdout and stderr to ``log``, else discarded)."""
-        req = {"module": module, "argv": [str(a) for a in argv], "log": None if log is None else str(log)}
+        req = {"module": module, "argv": [str(a) for a in argv], "log": None if log is None else str(log),
+               "cwd": os.getcwd(), "env": dict(os.environ)}  # as Popen would: this process's, now
         try:
             self.proc.stdin.write((json.dumps(req) + "\n").encode())
         except (BrokenPipeError, OSError):
@@ -157,6 +161,14 @@ def _child(req: dict, keep: tuple[int, ...]) -> None:
         os.dup2(out, 2)
         for fd in {null, out}:
             os.close(fd)
+        # named as `python -m MODULE ARGS` in ps, top and pkill -f, not as this server (before the
+        # environment changes: the title takes the room the original environment had)
+        setproctitle.setproctitle(" ".join([sys.executable, "-m", req["module"], *req["argv"]]))
+        if "env" in req:
+            os.environ.clear()
+            os.environ.update(req["env"])
+        if "cwd" in req:
+            os.chdir(req["cwd"])
         sys.argv = [req["module"], *req["argv"]]
         try:
             runpy.run_module(req["module"], run_name="__main__", alter_sys=True)
@@ -200,7 +212,11 @@ def _warm(mission_file: str | None) -> None:
 
 
 def serve(mission_file: str | None = None) -> int:
-    _warm(mission_file)
+    setproctitle.setproctitle(" ".join(sys.orig_argv))  # its own title: the room for its children's
+    try:
+        _warm(mission_file)
+    except Exception as exc:  # noqa: BLE001 - unwarmed, each child loads what it needs itself
+        print(f"fork server: start-up not preloaded ({type(exc).__name__}: {exc})", file=sys.stderr)
     inp, out = sys.stdin.fileno(), sys.stdout.fileno()
     wake_r, wake_w = os.pipe()
     os.set_blocking(wake_w, False)

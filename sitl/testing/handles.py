@@ -3,6 +3,7 @@ the one deadline-bound wait every test uses (never sleep-and-hope)."""
 
 from __future__ import annotations
 
+import atexit
 import signal
 import subprocess
 import sys
@@ -15,6 +16,7 @@ import yaml
 from sitl.mavlink.server import SitlServer
 from sitl.mission import load_mission
 from sitl.ports import free_port_base
+from sitl.runner.forkserver import ForkServer
 
 
 def wait_until(condition, timeout_s: float, what: str = "the condition", poll=None):
@@ -71,13 +73,35 @@ class SitlHandle:
         self.server.close()
 
 
+_SESSION: dict = {"forks": None}
+
+
+def session_forks(mission_path) -> ForkServer:
+    """This process's fork server for companion handles (started with the first mission, whose
+    control step it loads): each companion is forked from it instead of importing and loading
+    for about 1.6 CPU-seconds of its own. Closed when this process exits."""
+    forks = _SESSION["forks"]
+    if forks is None or not forks.alive():
+        forks = _SESSION["forks"] = ForkServer(warm=mission_path)
+        atexit.register(forks.close)
+    return forks
+
+
 class CompanionHandle:
-    def __init__(self, mission_path: Path, vehicle_id: str, endpoint: str, log_path: Path, extra=()):
+    """``python -m companion`` for one vehicle, its output in ``log_path``; ``forks``: a
+    :class:`ForkServer` to fork it from (None: a process started afresh, e.g. inside a
+    network namespace the caller has entered)."""
+
+    def __init__(self, mission_path: Path, vehicle_id: str, endpoint: str, log_path: Path, extra=(),
+                 forks: ForkServer | None = None):
         self.log_path, self.vehicle_id = log_path, vehicle_id
         self._log = open(log_path, "w+", encoding="utf-8")
-        self.proc = subprocess.Popen([sys.executable, "-m", "companion", "--mission", str(mission_path),
-                                      "--vehicle", vehicle_id, "--mavlink", endpoint, *extra],
-                                     stdout=self._log, stderr=self._log)
+        args = ["--mission", str(mission_path), "--vehicle", vehicle_id, "--mavlink", endpoint, *extra]
+        if forks is not None:
+            self.proc = forks.spawn("companion", args, log_path)
+        else:
+            self.proc = subprocess.Popen([sys.executable, "-m", "companion", *args], stdout=self._log,
+                                         stderr=self._log)
 
     def log(self) -> str:
         self._log.flush()

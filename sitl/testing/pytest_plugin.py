@@ -42,7 +42,7 @@ import yaml
 from sitl.ports import free_port_base  # noqa: F401  (re-exported for tests)
 from sitl.testing import hil
 from sitl.testing.diagnose import Diagnosis
-from sitl.testing.handles import CompanionHandle, SitlHandle, mission_file, wait_until
+from sitl.testing.handles import CompanionHandle, SitlHandle, mission_file, session_forks, wait_until
 from sitl.testing.hil import autopilot  # noqa: F401  (the fixture, registered with this plugin)
 from sitl.testing.link_proxy import Impairment, LinkProxy
 
@@ -116,7 +116,8 @@ def companion(request, tmp_path, hil_diagnosis):
         if target is None:
             raise ValueError("give the endpoint (e.g. sitl_handle.endpoint(vehicle)) or --autopilot-endpoint")
         extra = (*extra, *shlex.split(request.config.getoption("--companion-args")))
-        handle = CompanionHandle(path, vehicle_id, target, tmp_path / f"companion_{vehicle_id}.log", extra)
+        handle = CompanionHandle(path, vehicle_id, target, tmp_path / f"companion_{vehicle_id}.log", extra,
+                                 forks=session_forks(path))
         handles.append(handle)
         hil_diagnosis.companions.append(handle)
         return handle

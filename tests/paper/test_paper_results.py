@@ -42,8 +42,8 @@ def test_circle_section_4_1():
     assert abs(e2_north[-1]) < 1e-3
 
 
-def test_reconfiguration_section_6():
-    _, _, s = _run("paper_reconfiguration")
+def test_reconfiguration_section_6(reconfiguration_inproc):
+    _, _, s = reconfiguration_inproc  # the session's run, also read by the MAVLink + Zenoh test
     assert s["passed"], s["failures"]
     for vid, v in s["vehicles"].items():
         assert v["final_error_m"] < 0.2, vid

@@ -2,18 +2,26 @@
 
 import signal
 import subprocess
+from pathlib import Path
 
 import pytest
 
 from sitl.runner.forkserver import ForkServer
+from sitl.testing.handles import wait_until
 
 pytestmark = pytest.mark.process
 MISSION = "mission_configs/paper_reconfiguration.yaml"
+ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_a_forked_companion_has_its_own_exit_code_log_and_signals(tmp_path):
+def test_a_forked_companion_has_its_own_exit_code_log_and_signals(tmp_path, monkeypatch):
     forks = ForkServer()
     try:
+        monkeypatch.chdir(tmp_path)  # a child runs where its sender is now, as a Popen child would
+        (tmp_path / "in.json").write_text('{"a": 1}')
+        assert forks.spawn("json.tool", ["in.json", "out.json"]).wait(timeout=30) == 0
+        assert (tmp_path / "out.json").read_text().split() == ["{", '"a":', "1", "}"]
+        monkeypatch.chdir(ROOT)
         bad = forks.spawn("companion", ["--mission", tmp_path / "none.yaml", "--vehicle", "Q1",
                                         "--mavlink", "udpin:127.0.0.1:1"], tmp_path / "bad.log")
         assert bad.wait(timeout=30) == 2  # bad input, as `python -m companion` exits
@@ -23,6 +31,10 @@ def test_a_forked_companion_has_its_own_exit_code_log_and_signals(tmp_path):
                                              f"udpin:127.0.0.1:{0}", "--heartbeat-timeout", "60"],
                                tmp_path / f"{vid}.log") for vid in ("Q1", "Q2")]
         assert len({w.pid for w in waiting} | {bad.pid}) == 3
+        # as ps, top and pkill -f name it: the companion, not the server it was forked from
+        def title():
+            return open(f"/proc/{waiting[0].pid}/cmdline", "rb").read().replace(b"\0", b" ").decode()
+        wait_until(lambda: f"-m companion --mission {MISSION} --vehicle Q1" in title(), 10, "the companion's title")
         with pytest.raises(subprocess.TimeoutExpired):
             waiting[0].wait(timeout=0.5)
         forks.proc.send_signal(signal.SIGINT)  # a Ctrl-C for the server is ignored

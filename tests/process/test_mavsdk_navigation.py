@@ -155,12 +155,13 @@ def test_a_three_waypoint_mission_is_flown_downloaded_and_cleared(sitl):
         m.destroy()
 
 
-def test_sixteen_vehicles_fly_their_missions_at_once(capsys):
-    """16 vehicles of one SITL, each flown through a mission by its own MAVSDK client at once:
+# the 16-vehicle demonstration's rule: the 4-vehicle case of the default suite
+@pytest.mark.parametrize("n", [4, pytest.param(16, marks=pytest.mark.extended)])
+def test_several_vehicles_fly_their_missions_at_once(capsys, n):
+    """n vehicles of one SITL, each flown through a mission by its own MAVSDK client at once:
     every one finishes; the SITL's longest tick and its lag behind real time are reported."""
     from sitl.mavlink.server import SitlServer
     from sitl.mission import parse_mission
-    n = 16
     base = free_port_base(n)
     server = SitlServer(parse_mission(mission_of(n)), speed=1.0, offboard_port_base=base,
                         local_port_base=base + local_port_offset(n))
@@ -201,7 +202,7 @@ def test_sixteen_vehicles_fly_their_missions_at_once(capsys):
         runner.join(10)
         server.close()
     with capsys.disabled():
-        print(f"\n16 vehicles: longest tick {longest[0] * 1e3:.1f} ms (dt {server.dt_tick * 1e3:.0f} ms), "
+        print(f"\n{n} vehicles: longest tick {longest[0] * 1e3:.1f} ms (dt {server.dt_tick * 1e3:.0f} ms), "
               f"lag behind real time {lag[0]:.2f} s, end errors (m) {sorted(results.values())}")
     assert not errors, errors
     assert sorted(results) == list(range(n)) and max(results.values()) < 1.0, results

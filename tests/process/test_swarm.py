@@ -85,7 +85,7 @@ def test_lockstep_runs_repeat_exactly(tmp_path, reconfiguration_12s, name, share
         assert value == pytest.approx(figures[1][key], abs=1e-9), key
 
 
-def test_reconfiguration_over_mavlink_and_zenoh(tmp_path):
+def test_reconfiguration_over_mavlink_and_zenoh(tmp_path, reconfiguration_inproc):
     d = yaml.safe_load((MISSIONS / "paper_reconfiguration.yaml").read_text())
     # every vehicle is at its goal by 88.3 s (in-process; over MAVLink within the same 0.5 m):
     # 100 s hold the whole reconfiguration, its criteria unchanged, without 50 s of hovering
@@ -94,9 +94,12 @@ def test_reconfiguration_over_mavlink_and_zenoh(tmp_path):
     mission.write_text(yaml.safe_dump(d))
     r = quadswarm("run", mission, "--out", tmp_path / "m", "--port-base", mission_port_base(d), timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    quadswarm("run", mission, "--transport", "inproc", "--out", tmp_path / "i")
     m = json.loads((tmp_path / "m" / "summary.json").read_text())
-    i = json.loads((tmp_path / "i" / "summary.json").read_text())
+    # against the session's in-process run of the whole 150 s (Section 6's), whose closest
+    # approaches all come within the first 100 s (past 88.3 s every vehicle holds its goal)
+    _, inproc, i = reconfiguration_inproc
+    assert inproc.sim_time_s == pytest.approx(150.0)
+    assert all(pair["time_of_min_s"] < 100.0 for pair in i["pairs"].values()), i["pairs"]
     assert m["passed"] and all(v["reached"] for v in m["vehicles"].values())
     for pair, fig in m["pairs"].items():
         assert abs(fig["min_distance_m"] - i["pairs"][pair]["min_distance_m"]) < 0.5, pair
