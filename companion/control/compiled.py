@@ -31,10 +31,7 @@ from companion.lib.layout import (CST_ACCEL_MAX, CST_CIRCULATION, CST_DELTA, CST
                                   ROWS_R, ROWS_RADIUS, ROWS_SIZE, ST_P, ST_Q, TR_C, TR_PHASE, TR_PLANE, TR_R, TR_RATE,
                                   X, Y, Z)
 
-try:  # optional: pip install 'quadswarm[fast]'
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    numba = None
+from companion.lib.jit import numba  # optional (extra fast): None where absent
 
 DONE, NEEDS_ROWS = 0, 1
 LAYOUT_STAMP = 0x08375984  # layout.stamp(layout) these kernels were written (and numba-cached) for

@@ -15,10 +15,7 @@ from companion.lib.layout import (CST_D, CST_DELTA, CST_G, CST_HEADING, CST_HORI
                                   OUT_RATES, OUT_THRUST, OUT_WRENCH, RM_BW, RM_GAIN, RM_HOVER, RM_J, RM_MAX_RATE,
                                   RM_MAX_THRUST, RM_ON, ST_P, ST_V, ST_W, WRENCH_T, WRENCH_TAU, X, Y, Z)
 
-try:  # optional: pip install 'quadswarm[fast]'
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    numba = None
+from companion.lib.jit import numba  # optional (extra fast): None where absent
 
 LAYOUT_STAMP = 0x08375984  # layout.stamp(layout) these kernels were written (and numba-cached) for
 if layout.stamp(layout) != LAYOUT_STAMP:  # pragma: no cover - a layout changed: see companion.lib.layout

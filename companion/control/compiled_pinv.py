@@ -17,10 +17,7 @@ from companion.lib import layout
 from companion.lib.layout import (CST_LAMBDA1, CST_S_MAX1, CST_S_MAX2, CST_SATURATED, OUT_VC, ROWS_DIST, ROWS_RADIUS,
                                   WORK_NULL, WORK_P1, WORK_S, WORK_SIZE, WORK_W, X, Y, Z)
 
-try:  # optional: pip install 'quadswarm[fast]'
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    numba = None
+from companion.lib.jit import numba  # optional (extra fast): None where absent
 
 MAX_COND = 1e2  # regular mode (unclipped, |p1| ~ cond): SVDs differ by ~4e-10 here
 LAYOUT_STAMP = 0x08375984  # layout.stamp(layout) these kernels were written (and numba-cached) for

@@ -1,6 +1,6 @@
 """Companion processes forked from one warm process: ``python -m sitl.runner.forkserver``.
 
-A companion process spends about 1.6 CPU-seconds before it speaks: its imports (pydantic's
+A companion process spends about 2 CPU-seconds before it speaks: its imports (pydantic's
 schema, pymavlink's dialect, numpy, numba: about 1 s) and loading the control step's kernel
 from numba's cache (about 0.6 s). A runner that starts N of them at once on two cores pays
 that N times side by side. The fork server pays it once: it imports the companion's modules

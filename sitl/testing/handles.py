@@ -79,7 +79,7 @@ _SESSION: dict = {"forks": None}
 def session_forks(mission_path) -> ForkServer:
     """This process's fork server for companion handles (started with the first mission, whose
     control step it loads): each companion is forked from it instead of importing and loading
-    for about 1.6 CPU-seconds of its own. Closed when this process exits."""
+    for about 2 CPU-seconds of its own. Closed when this process exits."""
     forks = _SESSION["forks"]
     if forks is None or not forks.alive():
         forks = _SESSION["forks"] = ForkServer(warm=mission_path)

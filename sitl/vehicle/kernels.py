@@ -23,10 +23,7 @@ from sitl.vehicle.state import (AX, AY, AZ, D_V, D_W, N_ROTORS, PX, PX4_INT_LIM,
                                 QZ, ROTOR0, STATE_SIZE, TAU_X, TAU_Y, TAU_Z, THRUST, VX, VY, VZ, WRENCH_SIZE, WX, WY,
                                 WZ)
 
-try:  # optional: pip install 'quadswarm[fast]'
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    numba = None
+from companion.lib.jit import numba  # optional (extra fast): None where absent
 
 LAYOUT_STAMP = 0x46F126E8  # stamp(sitl.vehicle.state) these kernels were written (and numba-cached) for
 if stamp(state) != LAYOUT_STAMP:  # pragma: no cover - numba's cache is keyed on this file, not on state.py
