@@ -70,6 +70,14 @@ class PeerExchange:
                          "data ages taken from arrival; exact only where all autopilots share one clock)")
         return stamp
 
+    def await_alive(self, timeout_s: float) -> list:
+        """Lockstep, before the first step: wait at most ``timeout_s`` wall seconds until every
+        expected peer's liveliness token is seen (the Zenoh mesh is up), so that no step's
+        exchange waits on a session still connecting; the peers still absent (sorted)."""
+        if self.expected - self.table.alive:
+            self.source.wait(lambda: len(self.expected - self.table.alive), 0.0, timeout_s)
+        return sorted(self.expected - self.table.alive)
+
     def missing(self) -> tuple:
         """The mission's peers not heard from yet, or heard but not ready to fly (sorted):
         the start barrier waits for them (their status, :mod:`companion.peers.codec`)."""

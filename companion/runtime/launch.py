@@ -23,6 +23,7 @@ from companion.runtime.process import Companion
 from companion.runtime.view_log import ViewUnavailable, open_view_log
 
 log = logging.getLogger("companion.runtime.process")
+MESH_WAIT_S = 10.0  # lockstep: the longest wait for the peers' Zenoh sessions before the autopilot
 
 
 def run_companion(mission, opts: CompanionOptions, zenoh_settings=None, stop=None) -> int:
@@ -34,6 +35,13 @@ def run_companion(mission, opts: CompanionOptions, zenoh_settings=None, stop=Non
                            zenoh_config=None if zenoh_settings is None else zenoh_settings.config_file)
     if isinstance(comp, int):
         return comp
+    if opts.lockstep and opts.peer_wait and comp.peers is not None:
+        # the SITL's clock starts once every companion has spoken: only once the mesh is up, or
+        # a first step's wait for a peer still connecting times out (and moves the flight)
+        absent = comp.peers.await_alive(MESH_WAIT_S)
+        if absent:
+            log.warning("lockstep: peers %s not on Zenoh after %g s; connecting to the autopilot anyway",
+                        ", ".join(absent), MESH_WAIT_S)
     view = None
     gc.freeze()  # start-up objects (schema, dialects) leave the collector: shorter pauses in the loop
     try:

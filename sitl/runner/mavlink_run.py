@@ -51,12 +51,16 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     K in each process (:mod:`sitl.hosting.host`); ``companion_module``: the entry point of a
     one-per-process companion (a test may wrap it)."""
     plan = _Plan.of(mission, port_base, companions_per_process, lockstep)
-    # the companions' start-up (imports, the control step's kernel) paid once, beside the SITL's
-    forks = ForkServer(warm=mission_file if mission.flight.companion.control_step != "numpy" else None)
+    # the companions' start-up (imports, the control step's kernel) paid once, beside the SITL's;
+    # not over serial links: there a forked companion's first reads on its pty stalled up to 2.4 s
+    # (3 of 8 lockstep runs here, not understood yet), each is started afresh
+    forks = None if _serial(mission) else \
+        ForkServer(warm=mission_file if mission.flight.companion.control_step != "numpy" else None)
     try:
         server = _start_server(mission, plan, lockstep, speed, report_dir, progress, on_server)
     except BaseException:
-        forks.close()
+        if forks is not None:
+            forks.close()
         raise
     flight = Flight(mission, server, recorder, progress, lockstep, speed, report_dir)
     children = []
@@ -107,6 +111,13 @@ class _Plan:
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
         _check_ports(mission, off, zenoh_base, groups)
         return cls(groups, off, loc, zenoh_base, key, busy, gcs)
+
+
+def _serial(mission) -> bool:
+    """Whether any vehicle's MAVLink link is a serial line (a pseudo-terminal)."""
+    default = mission.spec.sitl.link
+    return any((getattr(v, "link", None) or default) == "serial" for v in mission.spec.sitl.vehicles.values()) \
+        or default == "serial"
 
 
 def _signing_key(path):
@@ -164,7 +175,8 @@ def _await_connections(server, procs, ids, report_dir) -> None:
 def _shut_down(children, server, recorder, forks) -> None:
     """End the companion processes (terminate, then kill after 5 s), the fork server, the SITL
     and the recorder."""
-    forks.close()
+    if forks is not None:
+        forks.close()
     for p in children:
         if p.poll() is None:
             p.terminate()
@@ -175,7 +187,8 @@ def _shut_down(children, server, recorder, forks) -> None:
             p.kill()
             p.wait()
     try:
-        forks.proc.wait(timeout=5)
+        if forks is not None:
+            forks.proc.wait(timeout=5)
     except subprocess.TimeoutExpired:
         forks.proc.kill()
     server.close()
