@@ -55,6 +55,8 @@ class ForkedProcess:
                 raise subprocess.TimeoutExpired(self.args, timeout)
             if not self.server.pump(0.5 if left is None else min(left, 0.5)) and not self.server.alive():
                 self.returncode = self._reap_orphan()
+                if self.returncode is None:  # the server is gone and cannot say: look again shortly
+                    time.sleep(0.05)
         return self.returncode
 
     def send_signal(self, sig: int) -> None:
@@ -89,6 +91,7 @@ class ForkServer:
         self.children: dict[int, ForkedProcess] = {}
         self._buf = b""
         self._replies: list[dict] = []
+        self._early: dict[int, int] = {}  # exits read before their child was handed out (pid -> code)
 
     def spawn(self, module: str, argv, log=None) -> ForkedProcess:
         """Fork ``python -m module *argv`` (stdout and stderr to ``log``, else discarded)."""
@@ -107,6 +110,7 @@ class ForkServer:
             raise OSError(f"the fork server could not start {module}: {reply.get('error')}")
         child = ForkedProcess(self, reply["pid"], [sys.executable, "-m", module, *req["argv"]])
         self.children[child.pid] = child
+        child.returncode = self._early.pop(child.pid, None)  # it may have ended in the same read
         return child
 
     def alive(self) -> bool:
@@ -129,6 +133,8 @@ class ForkServer:
                 child = self.children.get(msg["exit"])
                 if child is not None:
                     child.returncode = int(msg["code"])
+                else:
+                    self._early[int(msg["exit"])] = int(msg["code"])
             else:
                 self._replies.append(msg)
         return True

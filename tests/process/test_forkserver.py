@@ -47,3 +47,26 @@ def test_a_forked_companion_has_its_own_exit_code_log_and_signals(tmp_path, monk
     finally:
         forks.close()
     assert forks.proc.wait(timeout=10) == 0  # its stdin closed and no child left: the server ends
+
+
+def test_an_exit_read_with_its_childs_pid_is_not_lost():
+    """A child that ends at once: its exit may come in the same read as its pid (before the
+    runner has its handle); the handle still gets its code."""
+    import os
+
+    class FakeServerProcess:  # the server's pipes, its answers already written
+        def __init__(self):
+            r_in, self._w_in = os.pipe()
+            self.stdin = os.fdopen(self._w_in, "wb", buffering=0)
+            self._r_in = r_in
+            r_out, w_out = os.pipe()
+            os.write(w_out, b'{"pid": 4242}\n{"exit": 4242, "code": 2}\n')
+            self.stdout = os.fdopen(r_out, "rb", buffering=0)
+
+        def poll(self):
+            return None
+
+    forks = ForkServer.__new__(ForkServer)
+    forks.proc, forks.children, forks._buf, forks._replies, forks._early = FakeServerProcess(), {}, b"", [], {}
+    child = forks.spawn("companion", ["--help"])
+    assert child.pid == 4242 and child.poll() == 2
