@@ -13,6 +13,7 @@ import subprocess
 import time
 
 from companion.lib.mavlink.signing import SigningKeyError, load_key
+from sitl.mavlink.serial_link import serial_bauds
 from sitl.mavlink.server import SitlServer
 from sitl.ports import ZENOH_PORT_OFFSET, check_free, gcs_port_base_for, local_port_offset, port_plan_problem
 from sitl.runner.companions import process_groups, spawn_companions
@@ -53,8 +54,8 @@ def run_mavlink(mission, mission_file, recorder=None, lockstep: bool = True, spe
     plan = _Plan.of(mission, port_base, companions_per_process, lockstep)
     # the companions' start-up (imports, the control step's kernel) paid once, beside the SITL's;
     # not over serial links: there a forked companion's first reads on its pty stalled up to 2.4 s
-    # (3 of 8 lockstep runs here, not understood yet), each is started afresh
-    forks = None if _serial(mission) else \
+    # (2 of 5 lockstep runs here, not understood yet), each is started afresh
+    forks = None if any(baud is not None for baud in serial_bauds(mission)) else \
         ForkServer(warm=mission_file if mission.flight.companion.control_step != "numpy" else None)
     try:
         server = _start_server(mission, plan, lockstep, speed, report_dir, progress, on_server)
@@ -111,13 +112,6 @@ class _Plan:
         zenoh_base = spec.zenoh.port_base if port_base is None else port_base + ZENOH_PORT_OFFSET
         _check_ports(mission, off, zenoh_base, groups)
         return cls(groups, off, loc, zenoh_base, key, busy, gcs)
-
-
-def _serial(mission) -> bool:
-    """Whether any vehicle's MAVLink link is a serial line (a pseudo-terminal)."""
-    default = mission.spec.sitl.link
-    return any((getattr(v, "link", None) or default) == "serial" for v in mission.spec.sitl.vehicles.values()) \
-        or default == "serial"
 
 
 def _signing_key(path):
