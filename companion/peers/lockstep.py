@@ -75,6 +75,8 @@ class PeerExchange:
         expected peer's liveliness token is seen (the Zenoh mesh is up), so that no step's
         exchange waits on a session still connecting; the peers still absent (sorted)."""
         if self.expected - self.table.alive:
+            log.info("lockstep: waiting up to %g s for peers %s on Zenoh before the autopilot", timeout_s,
+                     ", ".join(sorted(self.expected - self.table.alive)))
             self.source.wait(lambda: len(self.expected - self.table.alive), 0.0, timeout_s)
         return sorted(self.expected - self.table.alive)
 
